@@ -1,0 +1,226 @@
+"""Stability boundaries, resonance margins and vectorised stability maps."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.optimize import brentq
+
+from twin.linear import linearise, subsystem_state_matrix
+from twin.modal import HubMode, Mode
+from twin.parameters import PARAMETER_INFO, BrakeParameters, ParameterError
+
+
+def growth_rates(params: BrakeParameters, **swept: ArrayLike) -> tuple[NDArray, NDArray]:
+    """Largest growth rate and its frequency over stacks of parameter values.
+
+    Parameters
+    ----------
+    params
+        Base parameter set; any key given in ``swept`` replaces its value.
+    **swept
+        Arrays that broadcast against each other (e.g. from ``numpy.meshgrid``).
+
+    Returns
+    -------
+    growth_rate_per_s, frequency_hz : ndarray
+        Max Re λ of the brake subsystem and |Im λ|/2π of that eigenvalue.
+    """
+    unknown = set(swept) - set(PARAMETER_INFO)
+    if unknown:
+        raise ParameterError(f"unknown parameter(s) {sorted(unknown)}; valid: {list(PARAMETER_INFO)}")
+    values: dict[str, ArrayLike] = params.as_dict()
+    values.update(swept)
+    eigenvalues = np.linalg.eigvals(subsystem_state_matrix(linearise(values)))
+    index = np.argmax(eigenvalues.real, axis=-1)[..., None]
+    top = np.take_along_axis(eigenvalues, index, axis=-1)[..., 0]
+    return top.real, np.abs(top.imag) / (2 * math.pi)
+
+
+def _max_growth(params: BrakeParameters, key: str, value: float) -> float:
+    return float(growth_rates(params, **{key: np.asarray(value)})[0])
+
+
+@dataclass(frozen=True)
+class Boundary:
+    """Where the largest growth rate changes sign along one parameter."""
+
+    key: str
+    searched: tuple[float, float]
+    crossings: tuple[float, ...]  # values where max Re λ = 0, ascending
+    unstable_at_start: bool
+    unstable_at_end: bool
+
+    @property
+    def first_destabilising(self) -> float | None:
+        """Lowest value at which the brake turns from stable to unstable."""
+        unstable = self.unstable_at_start
+        for value in self.crossings:
+            unstable = not unstable
+            if unstable:
+                return value
+        return None
+
+
+def find_boundary(
+    params: BrakeParameters, key: str, start: float, stop: float, points: int = 200
+) -> Boundary:
+    """Sign changes of max Re λ along ``key`` in [start, stop] (log grid, then brentq)."""
+    if not 0 < start < stop:
+        raise ParameterError(f"search range for {key} must satisfy 0 < start < stop")
+    grid = np.geomspace(start, stop, points)
+    rates = growth_rates(params, **{key: grid})[0]
+    crossings = []
+    for i in np.nonzero(np.sign(rates[:-1]) != np.sign(rates[1:]))[0]:
+        crossings.append(
+            brentq(lambda x: _max_growth(params, key, x), grid[i], grid[i + 1], xtol=1e-12,
+                   rtol=1e-10)
+        )
+    return Boundary(key, (start, stop), tuple(crossings), bool(rates[0] > 0), bool(rates[-1] > 0))
+
+
+def critical_speed(
+    params: BrakeParameters, start: float | None = None, stop: float | None = None
+) -> Boundary:
+    """Critical rim speed Ω_c: roots of max Re λ(Ω_R).
+
+    The default search spans Ω_R from 1/100 to 100 times the estimate
+    √(N0 h / Φ) of DESIGN.md §2.
+    """
+    estimate = math.sqrt(params.n0 * params.h / params.phi)
+    return find_boundary(params, "omega_r", start or estimate / 100, stop or estimate * 100)
+
+
+@dataclass(frozen=True)
+class FrictionBoundary:
+    """Critical friction coefficient at the current speed."""
+
+    mu_crit: float | None  # None: stable over the whole range searched
+    unstable_for_every_mu: bool  # no structural damping: δ ∝ μ, no finite μ_crit
+    searched_up_to: float
+    note: str
+
+
+def critical_friction(params: BrakeParameters, mu_max: float = 1.5) -> FrictionBoundary:
+    """Smallest μ at which the brake becomes unstable at the current Ω_R.
+
+    Without structural damping (``d_d = 0``) the growth rate is proportional to
+    μ, so an operating point that is unstable at all is unstable for every
+    μ > 0: no finite μ_crit exists, and the result says so.
+    """
+    probe = 1e-4
+    boundary = find_boundary(params, "mu", probe, mu_max)
+    if boundary.unstable_at_start:
+        if params.d_d == 0.0:
+            return FrictionBoundary(
+                0.0, True, mu_max,
+                "no structural damping: unstable for every mu > 0 at this speed "
+                "(the boundary is a critical speed, not a critical friction)",
+            )
+        return FrictionBoundary(probe, False, mu_max, f"unstable already at mu = {probe:g}")
+    first = boundary.first_destabilising
+    if first is None:
+        return FrictionBoundary(None, False, mu_max, f"stable for every mu <= {mu_max:g}")
+    return FrictionBoundary(first, False, mu_max, "unstable above mu_crit")
+
+
+def resonance_margin(squeal_frequency_hz: float, hub_frequency_hz: float) -> float:
+    """(f_S − f_H) / f_H: relative distance of the squeal from the hub–rim mode."""
+    return (squeal_frequency_hz - hub_frequency_hz) / hub_frequency_hz
+
+
+def amplification(mode: Mode, phi: float, k_h: ArrayLike, d_h: float) -> NDArray:
+    """Twist over the quasi-static twist, ω_H²/|λ² + 2δ_H λ + ω_H²|, for given k_H."""
+    lam = mode.eigenvalue
+    wh2 = np.asarray(k_h, dtype=float) / phi
+    return wh2 / np.abs(lam**2 + (d_h / phi) * lam + wh2)
+
+
+@dataclass(frozen=True)
+class StiffnessBand:
+    """Band of hub–rim stiffness in which the twist amplification exceeds a limit."""
+
+    max_amplification: float
+    k_h_low: float | None
+    k_h_high: float | None
+    phi: float
+    peak_amplification: float
+
+    @property
+    def exists(self) -> bool:
+        return self.k_h_low is not None
+
+    def frequency_hz(self, k_h: float | None) -> float | None:
+        return None if k_h is None else math.sqrt(k_h / self.phi) / (2 * math.pi)
+
+
+def stiffness_band_to_avoid(
+    params: BrakeParameters, mode: Mode, max_amplification: float = 5.0
+) -> StiffnessBand:
+    """k_H band (and f_H band) to avoid so that the amplification stays below a factor.
+
+    Retuning the rim out of this band is the paper's remedy for hub–rim resonance.
+    """
+    if not max_amplification > 1.0:  # also refuses NaN
+        raise ParameterError("max_amplification must be > 1 (1 is the quasi-static twist)")
+    k_res = params.phi * mode.angular_frequency_rad_per_s**2
+    peak = float(amplification(mode, params.phi, k_res, params.d_h))
+    if peak <= max_amplification:
+        return StiffnessBand(max_amplification, None, None, params.phi, peak)
+
+    def excess(log_k: float) -> float:
+        return float(amplification(mode, params.phi, math.exp(log_k), params.d_h)) - max_amplification
+
+    low = math.exp(brentq(excess, math.log(k_res) - math.log(1e4), math.log(k_res)))
+    high = math.exp(brentq(excess, math.log(k_res), math.log(k_res) + math.log(1e4)))
+    return StiffnessBand(max_amplification, low, high, params.phi, peak)
+
+
+@dataclass(frozen=True)
+class StabilityMap:
+    """Largest growth rate over a grid of two parameters."""
+
+    x_key: str
+    x_values: NDArray
+    y_key: str
+    y_values: NDArray
+    growth_rate_per_s: NDArray  # shape (len(y), len(x))
+    squeal_frequency_hz: NDArray
+    hub_frequency_hz: NDArray
+
+
+def stability_map(
+    params: BrakeParameters, x_key: str, x_values: ArrayLike, y_key: str, y_values: ArrayLike
+) -> StabilityMap:
+    """Stability map over two parameters, one stacked eigenvalue call for the grid."""
+    if x_key == y_key:
+        raise ParameterError("the two axes of a stability map must be different parameters")
+    x = np.asarray(x_values, dtype=float)
+    y = np.asarray(y_values, dtype=float)
+    grid_x, grid_y = np.meshgrid(x, y)
+    rates, freqs = growth_rates(params, **{x_key: grid_x, y_key: grid_y})
+    values = {"k_h": params.k_h, "phi": params.phi}
+    values.update({x_key: grid_x, y_key: grid_y})
+    f_hub = np.sqrt(np.asarray(values["k_h"]) / np.asarray(values["phi"])) / (2 * math.pi)
+    f_hub = np.broadcast_to(f_hub, rates.shape)
+    return StabilityMap(x_key, x, y_key, y, rates, freqs, np.array(f_hub))
+
+
+__all__ = [
+    "Boundary",
+    "FrictionBoundary",
+    "HubMode",
+    "StabilityMap",
+    "StiffnessBand",
+    "amplification",
+    "critical_friction",
+    "critical_speed",
+    "find_boundary",
+    "growth_rates",
+    "resonance_margin",
+    "stability_map",
+    "stiffness_band_to_avoid",
+]
