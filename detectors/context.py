@@ -1,0 +1,131 @@
+"""Brake context of a wheel: pressure, speed, temperature and brake applications.
+
+Fed with the slow channels' sample blocks; answers what the brake was doing
+over a time interval (for annotating events) and numbers the brake
+applications (pressure rising above ``pressure_on_bar``).
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+from ingest.blocks import NS_PER_S, Gap, SampleBlock
+
+CONTEXT_ROLES = ("brake_pressure", "wheel_speed", "disc_temperature")
+
+
+@dataclass(frozen=True)
+class Application:
+    """One brake application: pressure above the on-threshold."""
+
+    index: int
+    start_ns: int
+    end_ns: int | None
+
+
+class BrakeContext:
+    """Streaming tracker of a wheel's brake state.
+
+    Parameters
+    ----------
+    wheel
+        Wheel name; blocks of channels ``<wheel>/<role>`` are used.
+    pressure_on_bar, pressure_off_bar
+        Hysteresis thresholds of a brake application.
+    history_s
+        How much history is kept for interval queries.
+    """
+
+    def __init__(self, wheel: str, pressure_on_bar: float = 1.0, pressure_off_bar: float = 0.5,
+                 history_s: float = 600.0) -> None:
+        self.wheel = wheel
+        self.pressure_on_bar = pressure_on_bar
+        self.pressure_off_bar = pressure_off_bar
+        self.history_ns = int(history_s * NS_PER_S)
+        self._history: dict[str, deque[tuple[np.ndarray, np.ndarray]]] = {r: deque() for r in CONTEXT_ROLES}
+        self.latest_ns: dict[str, int] = {}
+        self.applications: list[Application] = []
+        self._applied = False
+
+    @property
+    def has_pressure(self) -> bool:
+        return "brake_pressure" in self.latest_ns
+
+    def wants(self, channel: str) -> str | None:
+        """The role of ``channel`` if this tracker uses it."""
+        wheel, _, role = channel.partition("/")
+        return role if wheel == self.wheel and role in CONTEXT_ROLES else None
+
+    def feed(self, item: SampleBlock | Gap) -> None:
+        if isinstance(item, Gap):
+            return
+        role = self.wants(item.channel)
+        if role is None or item.n_samples == 0:
+            return
+        times = item.t0_ns + np.round(np.arange(item.n_samples) * (NS_PER_S / item.sample_rate_hz)).astype(np.int64)
+        values = np.asarray(item.samples, dtype=float)
+        history = self._history[role]
+        history.append((times, values))
+        self.latest_ns[role] = int(times[-1])
+        while history and history[0][0][-1] < times[-1] - self.history_ns:
+            history.popleft()
+        if role == "brake_pressure":
+            self._track_applications(times, values)
+
+    def _track_applications(self, times: np.ndarray, values: np.ndarray) -> None:
+        for t, p in zip(times, values, strict=True):
+            if not self._applied and p >= self.pressure_on_bar:
+                self._applied = True
+                self.applications.append(Application(len(self.applications), int(t), None))
+            elif self._applied and p < self.pressure_off_bar:
+                self._applied = False
+                last = self.applications[-1]
+                self.applications[-1] = Application(last.index, last.start_ns, int(t))
+
+    def values(self, role: str, start_ns: int, end_ns: int) -> np.ndarray:
+        """Samples of ``role`` with times in [start_ns, end_ns]."""
+        parts = [v[(t >= start_ns) & (t <= end_ns)] for t, v in self._history[role]
+                 if t[-1] >= start_ns and t[0] <= end_ns]
+        return np.concatenate(parts) if parts else np.empty(0)
+
+    def value_at(self, role: str, time_ns: int) -> float | None:
+        """The last sample of ``role`` at or before ``time_ns`` (None if unknown)."""
+        for t, v in reversed(self._history[role]):
+            if t[0] <= time_ns:
+                index = int(np.searchsorted(t, time_ns, side="right")) - 1
+                return float(v[index])
+        return None
+
+    def is_braking(self, start_ns: int, end_ns: int) -> bool | None:
+        """Whether the pressure reached the on-threshold in the interval (None: no pressure channel)."""
+        if not self.has_pressure:
+            return None
+        values = self.values("brake_pressure", start_ns, end_ns)
+        if values.size == 0:
+            last = self.value_at("brake_pressure", end_ns)
+            return None if last is None else last >= self.pressure_on_bar
+        return bool(values.max() >= self.pressure_on_bar)
+
+    def application_at(self, time_ns: int) -> int | None:
+        """Index of the brake application in progress at ``time_ns``."""
+        for app in reversed(self.applications):
+            if app.start_ns <= time_ns and (app.end_ns is None or time_ns <= app.end_ns):
+                return app.index
+            if app.start_ns < time_ns - self.history_ns:
+                break
+        return None
+
+    def summary(self, start_ns: int, end_ns: int) -> dict[str, float | int | None]:
+        """Brake context over an interval: mean and max pressure, mean speed, mean temperature."""
+        out: dict[str, float | int | None] = {}
+        for role, key, unit in (("brake_pressure", "pressure", "bar"), ("wheel_speed", "speed", "kmh"),
+                                ("disc_temperature", "temperature", "c")):
+            values = self.values(role, start_ns, end_ns)
+            out[f"{key}_mean_{unit}"] = float(values.mean()) if values.size else None
+            if role == "brake_pressure":
+                out[f"{key}_max_{unit}"] = float(values.max()) if values.size else None
+        out["application"] = self.application_at(start_ns)
+        return out

@@ -1,0 +1,267 @@
+"""Identification of the hub–rim torsional mode from the hub accelerometer.
+
+While the brake is quiet, road excitation (broadband) makes the lightly damped
+hub–rim mode ring. Welch-averaged spectra of the quiet stretches are fitted
+with the acceleration response of a single mode under broadband torque,
+
+    S(f) = C f⁴ / ((f_n² − f²)² + (2 ζ f_n f)²) + B,
+
+giving f_n and ζ with standard errors from the fit. Each quiet stretch of at
+least ``min_quiet_s`` gives one ``hub_mode`` event; a fall of f_n below the
+baseline by more than ``drift_threshold_relative`` (and by more than three
+combined standard errors) gives a ``hub_mode_drift`` event: the wheel got softer.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from detectors.context import BrakeContext
+from detectors.events import Event
+from ingest.blocks import NS_PER_S, Gap, SampleBlock
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class HubModeConfig:
+    """Settings of the hub–rim mode identification.
+
+    Attributes
+    ----------
+    search_band_hz
+        Where the mode is searched (peak of the averaged spectrum in this band).
+    expected_frequency_hz
+        Prior from the twin; the search band is narrowed to ±``prior_tolerance_relative`` around it.
+    segment_s
+        Welch segment length (frequency resolution ≈ 1/segment_s).
+    min_quiet_s, max_quiet_s
+        Quiet time needed for one estimate, and the most averaged into one.
+    fit_half_width_relative
+        Fit window around the peak, ± this fraction of its frequency.
+    drift_threshold_relative
+        Fall of f_n below the baseline that counts as drift.
+    baseline_estimates
+        Number of first estimates whose median is the baseline.
+    """
+
+    search_band_hz: tuple[float, float] = (200.0, 8000.0)
+    expected_frequency_hz: float | None = None
+    prior_tolerance_relative: float = 0.3
+    segment_s: float = 0.32
+    min_quiet_s: float = 3.0
+    max_quiet_s: float = 10.0
+    fit_half_width_relative: float = 0.25
+    drift_threshold_relative: float = 0.02
+    baseline_estimates: int = 2
+
+
+@dataclass(frozen=True)
+class HubModeEstimate:
+    frequency_hz: float
+    frequency_std_hz: float
+    damping_ratio: float
+    damping_ratio_std: float
+    start_ns: int
+    end_ns: int
+    segments: int
+
+
+def fit_single_mode(freqs: np.ndarray, psd: np.ndarray, peak_hz: float,
+                    half_width_relative: float) -> tuple[np.ndarray, np.ndarray] | None:
+    """Fit the single-mode acceleration spectrum around ``peak_hz``.
+
+    Returns (parameters [f_n, ζ, C, B], standard errors) or None if the fit fails.
+    """
+    band = (freqs >= peak_hz * (1 - half_width_relative)) & (freqs <= peak_hz * (1 + half_width_relative))
+    f, s = freqs[band], psd[band]
+    if f.size < 8 or not np.all(s > 0):
+        return None
+    background = float(np.percentile(s, 10))
+    height = float(s.max())
+    # half-power width of the peak as the damping start value
+    above = f[s >= background + (height - background) / 2]
+    zeta0 = float(np.clip((above.max() - above.min()) / (2 * peak_hz), 1e-3, 0.2)) if above.size > 1 else 0.01
+    c0 = (height - background) * (2 * zeta0) ** 2 / peak_hz**0
+
+    def model(p: np.ndarray) -> np.ndarray:
+        fn, zeta, c, b = p
+        return c * f**4 / fn**4 / ((1 - (f / fn) ** 2) ** 2 + (2 * zeta * f / fn) ** 2) + b
+
+    def residual(p: np.ndarray) -> np.ndarray:
+        return np.log(model(p)) - np.log(s)
+
+    try:
+        result = least_squares(residual, [peak_hz, zeta0, max(c0, 1e-30), max(background, 1e-30)],
+                               bounds=([f.min(), 1e-4, 0, 0], [f.max(), 0.5, np.inf, np.inf]),
+                               x_scale="jac", max_nfev=2000)
+    except (ValueError, FloatingPointError):
+        return None
+    if not result.success:
+        return None
+    dof = max(1, f.size - 4)
+    sigma2 = float(np.sum(result.fun**2) / dof)
+    try:
+        covariance = np.linalg.pinv(result.jac.T @ result.jac) * sigma2
+    except np.linalg.LinAlgError:
+        return None
+    return result.x, np.sqrt(np.maximum(np.diag(covariance), 0.0))
+
+
+class HubModeIdentifier:
+    """Streaming identification of the hub–rim mode on one hub accelerometer channel.
+
+    The squeal detector's open events (``busy``) and the brake context decide
+    what is quiet; only quiet segments enter the average.
+    """
+
+    def __init__(self, channel: str, config: HubModeConfig | None = None,
+                 context: BrakeContext | None = None, wheel: str | None = None) -> None:
+        self.channel = channel
+        self.config = config or HubModeConfig()
+        self.context = context
+        self.wheel = wheel or channel.partition("/")[0]
+        self.busy = False  # set by the pipeline while a squeal is open
+        self.estimates: list[HubModeEstimate] = []
+        self._rate: float | None = None
+        self._buffer = np.empty(0)
+        self._buffer_t0_ns = 0
+        self._psd_sum: np.ndarray | None = None
+        self._segments = 0
+        self._quiet_start_ns: int | None = None
+        self._quiet_end_ns = 0
+        self._baseline: float | None = None
+        self._baseline_std = 0.0
+        self._drift_reported = False
+
+    def feed(self, item: SampleBlock | Gap) -> list[Event]:
+        if item.channel != self.channel:
+            return []
+        if isinstance(item, Gap):
+            return self._end_quiet()
+        if self._rate != item.sample_rate_hz:
+            events = self._end_quiet()
+            self._setup(item.sample_rate_hz)
+        else:
+            events = []
+        quiet = self._is_quiet(item)
+        if not quiet:
+            return events + self._end_quiet()
+        samples = np.asarray(item.samples, dtype=float)
+        if not np.all(np.isfinite(samples)):
+            return events + self._end_quiet()
+        if not self._buffer.size:
+            self._buffer_t0_ns = item.t0_ns
+        elif abs(item.t0_ns - (self._buffer_t0_ns + round(self._buffer.size * NS_PER_S / self._rate))) > \
+                NS_PER_S / self._rate:
+            events += self._end_quiet()
+            self._buffer_t0_ns = item.t0_ns
+        if self._quiet_start_ns is None:
+            self._quiet_start_ns = item.t0_ns
+        self._buffer = np.concatenate([self._buffer, samples])
+        n = self._n
+        while self._buffer.size >= n:
+            segment = self._buffer[:n]
+            segment = segment - segment.mean()
+            spectrum = np.fft.rfft(segment * self._window)
+            power = (spectrum.real**2 + spectrum.imag**2) * self._psd_scale
+            self._psd_sum = power if self._psd_sum is None else self._psd_sum + power
+            self._segments += 1
+            self._buffer = self._buffer[n // 2:]  # 50 % overlap
+            self._buffer_t0_ns += round(n // 2 * NS_PER_S / self._rate)
+        self._quiet_end_ns = item.end_ns
+        if self._segments * self._n / 2 / self._rate >= self.config.max_quiet_s:
+            events += self._end_quiet()
+        return events
+
+    def flush(self) -> list[Event]:
+        return self._end_quiet()
+
+    def _setup(self, rate: float) -> None:
+        self._rate = rate
+        self._n = 1 << round(math.log2(self.config.segment_s * rate))
+        self._window = np.hanning(self._n + 1)[:-1]
+        self._psd_scale = 2.0 / (rate * float(np.sum(self._window**2)))
+        self._freqs = np.fft.rfftfreq(self._n, 1.0 / rate)
+
+    def _is_quiet(self, block: SampleBlock) -> bool:
+        if self.busy:
+            return False
+        if self.context is None:
+            return True
+        braking = self.context.is_braking(block.t0_ns, block.end_ns)
+        return not braking
+
+    def _end_quiet(self) -> list[Event]:
+        events: list[Event] = []
+        quiet_s = self._segments * self._n / 2 / self._rate if self._rate else 0.0
+        if self._psd_sum is not None and quiet_s >= self.config.min_quiet_s:
+            estimate = self._identify(self._psd_sum / self._segments)
+            if estimate is not None:
+                events += self._report(estimate)
+        self._psd_sum = None
+        self._segments = 0
+        self._buffer = np.empty(0)
+        self._quiet_start_ns = None
+        return events
+
+    def _identify(self, psd: np.ndarray) -> HubModeEstimate | None:
+        low, high = self.config.search_band_hz
+        if self.config.expected_frequency_hz:
+            f0 = self.config.expected_frequency_hz
+            tol = self.config.prior_tolerance_relative
+            low, high = max(low, f0 * (1 - tol)), min(high, f0 * (1 + tol))
+        high = min(high, 0.45 * self._rate)
+        band = (self._freqs >= low) & (self._freqs <= high)
+        if band.sum() < 8:
+            return None
+        # the mode is the peak that stands highest over the spectrum's trend (f⁴ rise of acceleration)
+        index = np.flatnonzero(band)[np.argmax(psd[band])]
+        fit = fit_single_mode(self._freqs, psd, float(self._freqs[index]), self.config.fit_half_width_relative)
+        if fit is None:
+            log.info("%s: hub-mode fit failed", self.channel)
+            return None
+        (fn, zeta, _c, _b), (fn_std, zeta_std, _, _) = fit
+        return HubModeEstimate(float(fn), float(fn_std), float(zeta), float(zeta_std),
+                               int(self._quiet_start_ns or 0), int(self._quiet_end_ns), self._segments)
+
+    def _report(self, estimate: HubModeEstimate) -> list[Event]:
+        self.estimates.append(estimate)
+        data = {
+            "index": len(self.estimates) - 1,
+            "frequency_hz": estimate.frequency_hz,
+            "frequency_std_hz": estimate.frequency_std_hz,
+            "damping_ratio": estimate.damping_ratio,
+            "damping_ratio_std": estimate.damping_ratio_std,
+            "segments": estimate.segments,
+            "quiet_s": (estimate.end_ns - estimate.start_ns) / NS_PER_S,
+        }
+        events = [Event("hub_mode", self.wheel, estimate.start_ns, estimate.end_ns, self.channel, data, (),
+                        (f"hub-mode identification: Welch {self._n} at {self._rate:g} Hz, single-mode fit",))]
+        if len(self.estimates) == self.config.baseline_estimates:
+            freqs = np.array([e.frequency_hz for e in self.estimates])
+            self._baseline = float(np.median(freqs))
+            self._baseline_std = float(np.median([e.frequency_std_hz for e in self.estimates]))
+        elif self._baseline is not None and not self._drift_reported:
+            fall = self._baseline - estimate.frequency_hz
+            combined = math.hypot(self._baseline_std, estimate.frequency_std_hz)
+            if fall > self.config.drift_threshold_relative * self._baseline and fall > 3 * combined:
+                self._drift_reported = True
+                events.append(Event("hub_mode_drift", self.wheel, estimate.start_ns, estimate.end_ns,
+                                    self.channel, {
+                                        "index": 0,
+                                        "baseline_frequency_hz": self._baseline,
+                                        "frequency_hz": estimate.frequency_hz,
+                                        "drop_percent": 100 * fall / self._baseline,
+                                        "significance_sigma": fall / combined if combined > 0 else math.inf,
+                                    }, (), ("hub-mode drift: fall below baseline",)))
+        return events
+
+    @property
+    def latest(self) -> HubModeEstimate | None:
+        return self.estimates[-1] if self.estimates else None

@@ -1,0 +1,451 @@
+"""Streaming squeal detection: short-time spectra, tonal prominence, tracking.
+
+Each frame's power spectrum is searched for peaks that stand out of the local
+spectral background (a prominence ratio in the spirit of ECMA-418-1: the power
+of the peak's three bins over the mean power of the neighbouring bins on both
+sides, excluding a guard band). Peaks are refined between bins (Gaussian
+interpolation on the log power), harmonics of a stronger simultaneous peak
+are dropped (clipping makes them), and peaks are linked into tracks by
+frequency. A track becomes a squeal event once it lasted ``min_duration_s``
+while the brake was applied; it ends after ``hold_frames`` frames without a
+peak above the off-threshold (hysteresis).
+
+Frames are anchored to the sample index since the start of a continuous
+segment, so the result is the same whether the samples arrive as one block or
+many. A gap (or NaN samples, or a change of sample rate) ends open events and
+restarts the analysis after it; it is never bridged.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+from numpy.lib.stride_tricks import sliding_window_view
+
+from detectors.context import BrakeContext
+from detectors.events import Event
+from ingest.blocks import NS_PER_S, Gap, SampleBlock
+
+log = logging.getLogger(__name__)
+
+
+class DetectorConfigError(ValueError):
+    """A detector configuration that cannot work for the data (e.g. Nyquist)."""
+
+
+@dataclass(frozen=True)
+class SquealConfig:
+    """Settings of the squeal detector (defaults: ≈ 12.5 Hz bins, 80 ms windows, 20 ms hop).
+
+    Attributes
+    ----------
+    band_hz
+        Frequency band searched for squeal (SAE J2521: 1–16 kHz).
+    window_s
+        Nominal window length; the FFT length is the power of two nearest to
+        ``window_s * sample_rate_hz`` (4096 at 51.2 kHz, 2048 at 25.6 kHz).
+    overlap
+        Fraction of window overlap (0.75: hop of a quarter window).
+    prominence_on_db, prominence_off_db
+        Prominence that starts a track, and that keeps it going (hysteresis).
+    min_level_db
+        Minimum tone level in dB re 1 unit RMS (1 m/s² for accelerometers).
+    background_half_width_hz, guard_half_width_hz
+        Neighbourhood used for the local background, and the part of it next to
+        the peak that is excluded.
+    min_duration_s
+        Duration a track must last before it is an event.
+    hold_frames
+        Frames without a peak before a track ends.
+    track_tolerance_hz, track_tolerance_relative
+        A peak continues a track if it is within max(tolerance_hz, relative × f).
+    max_tones
+        Simultaneous tones tracked per frame.
+    max_harmonic, harmonic_tolerance_relative
+        A peak at k·f (k = 2…max_harmonic, folded about the Nyquist frequency) of a
+        stronger peak, within max(2 bins, k × tolerance × f), is a harmonic, not a tone.
+    require_brake
+        Only accept tracks while the brake is applied (when a pressure channel exists).
+    """
+
+    band_hz: tuple[float, float] = (1000.0, 16000.0)
+    window_s: float = 0.08
+    overlap: float = 0.75
+    prominence_on_db: float = 15.0
+    prominence_off_db: float = 9.0
+    min_level_db: float = -10.0
+    background_half_width_hz: float = 200.0
+    guard_half_width_hz: float = 40.0
+    min_duration_s: float = 0.06
+    hold_frames: int = 3
+    track_tolerance_hz: float = 25.0
+    track_tolerance_relative: float = 0.01
+    max_tones: int = 4
+    max_harmonic: int = 25
+    harmonic_tolerance_relative: float = 0.001
+    require_brake: bool = True
+
+    def fft_length(self, sample_rate_hz: float) -> int:
+        return 1 << max(6, round(math.log2(self.window_s * sample_rate_hz)))
+
+    def hop_length(self, sample_rate_hz: float) -> int:
+        return max(1, round(self.fft_length(sample_rate_hz) * (1.0 - self.overlap)))
+
+    def check(self, sample_rate_hz: float, channel: str = "") -> None:
+        """Refuse a band the sample rate cannot carry (Nyquist)."""
+        low, high = self.band_hz
+        where = f"{channel}: " if channel else ""
+        if not 0 < low < high:
+            raise DetectorConfigError(f"{where}squeal band must satisfy 0 < low < high, got {self.band_hz}")
+        nyquist = sample_rate_hz / 2.0
+        if high >= nyquist:
+            raise DetectorConfigError(
+                f"{where}sampled at {sample_rate_hz:g} Hz, the channel carries frequencies below its Nyquist "
+                f"frequency {nyquist:g} Hz only; the squeal band {low:g}–{high:g} Hz needs a sample rate "
+                f"above {2 * high:g} Hz (or choose a lower band)")
+
+
+#: Named settings: SAE J2521's 1–16 kHz, and bicycle discs, whose squeal sits near 1 kHz.
+SQUEAL_PRESETS: dict[str, SquealConfig] = {
+    "default": SquealConfig(),
+    "bicycle": SquealConfig(band_hz=(500.0, 10000.0)),
+}
+
+
+@dataclass
+class _Track:
+    index: int
+    times_ns: list[int] = field(default_factory=list)
+    freqs_hz: list[float] = field(default_factory=list)
+    levels_db: list[float] = field(default_factory=list)
+    prominences_db: list[float] = field(default_factory=list)
+    missed: int = 0
+    confirmed: bool = False
+    rejected: bool = False
+    degraded: set[str] = field(default_factory=set)
+
+    @property
+    def frequency_hz(self) -> float:
+        return self.freqs_hz[-1]
+
+
+class SquealDetector:
+    """Streaming squeal detector for one channel.
+
+    Feed ``SampleBlock`` and ``Gap`` items with ``feed``; it returns events as they
+    happen: an open event (``end_ns`` None) when a squeal is confirmed, and the
+    closed event when it ends. ``flush`` closes what is open at the end.
+    """
+
+    def __init__(self, channel: str, config: SquealConfig | None = None,
+                 context: BrakeContext | None = None, wheel: str | None = None) -> None:
+        self.channel = channel
+        self.config = config or SquealConfig()
+        self.context = context
+        self.wheel = wheel or channel.partition("/")[0]
+        self.unit = ""
+        self._rate: float | None = None
+        self._buffer = np.empty(0)
+        self._segment_t0_ns = 0
+        self._consumed = 0  # samples of the segment already dropped from the buffer
+        self._next_frame = 0  # sample index (in the segment) of the next frame start
+        self._expected_ns: int | None = None
+        self._tracks: list[_Track] = []
+        self._track_count = 0
+        self._clipped: list[tuple[int, int]] = []  # saturated sample intervals (segment indices)
+        self.frames_processed = 0
+        self.nan_samples = 0
+
+    # -- stream handling ---------------------------------------------------
+    def feed(self, item: SampleBlock | Gap) -> list[Event]:
+        if item.channel != self.channel:
+            return []
+        if isinstance(item, Gap):
+            return self._restart("gap")
+        events: list[Event] = []
+        if self._rate != item.sample_rate_hz:
+            if self._rate is not None:
+                log.info("%s: sample rate changed %g -> %g Hz, restarting", self.channel, self._rate,
+                         item.sample_rate_hz)
+                events += self._restart("rate_change")
+            self.config.check(item.sample_rate_hz, self.channel)
+            self._setup(item.sample_rate_hz)
+        elif self._expected_ns is not None and abs(item.t0_ns - self._expected_ns) > NS_PER_S / self._rate:
+            events += self._restart("gap")
+        self.unit = item.unit
+        samples = np.asarray(item.samples, dtype=float)
+        bad = ~np.isfinite(samples)
+        if bad.any():
+            self.nan_samples += int(bad.sum())
+            events += self._feed_with_nans(item, samples, bad)
+        else:
+            if not self._buffer.size and self._consumed == 0 and self._next_frame == 0:
+                self._segment_t0_ns = item.t0_ns
+            events += self._append(samples)
+        self._expected_ns = item.end_ns
+        return events
+
+    def _feed_with_nans(self, item: SampleBlock, samples: np.ndarray, bad: np.ndarray) -> list[Event]:
+        events: list[Event] = []
+        edges = np.flatnonzero(np.diff(np.concatenate([[1], bad.astype(np.int8), [1]])))
+        # edges come in pairs: start and end of each finite run
+        for start, stop in zip(edges[::2], edges[1::2], strict=False):
+            if start > 0 or self._buffer.size or self._consumed:
+                events += self._restart("nan")
+            self._segment_t0_ns = item.sample_time_ns(int(start))
+            events += self._append(samples[start:stop])
+        if bad[-1]:
+            events += self._restart("nan")
+        return events
+
+    def flush(self) -> list[Event]:
+        """Close every open event (end of stream)."""
+        return self._close_all("end")
+
+    def _setup(self, rate: float) -> None:
+        self._rate = rate
+        n = self.config.fft_length(rate)
+        self._n = n
+        self._hop = self.config.hop_length(rate)
+        self._window = np.hanning(n + 1)[:-1]  # periodic Hann
+        self._window_power = float(np.sum(self._window**2))
+        df = rate / n
+        low, high = self.config.band_hz
+        self._w = max(2, round(self.config.background_half_width_hz / df))
+        self._g = max(2, round(self.config.guard_half_width_hz / df))
+        self._lo = max(1, math.floor(low / df))
+        self._hi = min(n // 2 - 1, math.ceil(high / df))
+        self._pad_lo = max(0, self._lo - self._w - 1)
+        self._pad_hi = min(n // 2 + 1, self._hi + self._w + 2)
+        self._df = df
+        self._min_frames = max(2, math.ceil(self.config.min_duration_s * rate / self._hop))
+
+    def _restart(self, reason: str) -> list[Event]:
+        events = self._close_all(reason)
+        self._buffer = np.empty(0)
+        self._consumed = 0
+        self._next_frame = 0
+        self._expected_ns = None
+        self._clipped = []
+        return events
+
+    # -- framing -----------------------------------------------------------
+    def _append(self, samples: np.ndarray) -> list[Event]:
+        if not self._buffer.size and self._consumed == 0 and self._next_frame == 0 and not samples.size:
+            return []
+        self._mark_clipping(samples)
+        self._buffer = np.concatenate([self._buffer, samples]) if self._buffer.size else samples.copy()
+        n, hop = self._n, self._hop
+        start = self._next_frame - self._consumed
+        available = self._buffer.size - start
+        if available < n:
+            return []
+        count = (available - n) // hop + 1
+        frames = sliding_window_view(self._buffer[start:start + (count - 1) * hop + n], n)[::hop]
+        events = self._process(frames, self._next_frame)
+        self._next_frame += count * hop
+        drop = self._next_frame - self._consumed
+        self._buffer = self._buffer[drop:]
+        self._consumed += drop
+        return events
+
+    def _mark_clipping(self, samples: np.ndarray) -> None:
+        """Three equal consecutive samples at the block's extreme value are saturation."""
+        if samples.size < 3:
+            return
+        magnitude = np.abs(samples)
+        peak = magnitude.max()
+        if peak == 0:
+            return
+        at_peak = magnitude == peak
+        runs = np.flatnonzero(at_peak[:-2] & at_peak[1:-1] & at_peak[2:])
+        if runs.size:
+            offset = self._consumed + self._buffer.size
+            self._clipped.append((offset + int(runs[0]), offset + int(runs[-1]) + 2))
+
+    def _is_clipped(self, start: int, stop: int) -> bool:
+        self._clipped = [iv for iv in self._clipped if iv[1] >= start]
+        return any(a < stop and b >= start for a, b in self._clipped)
+
+    # -- spectra -----------------------------------------------------------
+    def _process(self, frames: np.ndarray, first_index: int) -> list[Event]:
+        spectrum = np.fft.rfft(frames * self._window, axis=1)[:, self._pad_lo:self._pad_hi]
+        power = spectrum.real**2 + spectrum.imag**2
+        self.frames_processed += power.shape[0]
+        w, g = self._w, self._g
+        cumulative = np.concatenate([np.zeros((power.shape[0], 1)), np.cumsum(power, axis=1)], axis=1)
+        lo = self._lo - self._pad_lo
+        hi = self._hi - self._pad_lo
+        centre = np.arange(lo, hi)
+        outer = cumulative[:, centre + w + 1] - cumulative[:, centre - w]
+        inner = cumulative[:, centre + g + 1] - cumulative[:, centre - g]
+        background = (outer - inner) / (2 * (w - g))
+        peak3 = power[:, centre - 1] + power[:, centre] + power[:, centre + 1]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            prominence_db = 10 * np.log10(peak3 / (3 * background))
+        local_max = (power[:, centre] > power[:, centre - 1]) & (power[:, centre] >= power[:, centre + 1])
+        candidate = local_max & (prominence_db >= self.config.prominence_off_db)
+        events: list[Event] = []
+        rows, cols = np.nonzero(candidate)
+        by_frame: dict[int, list[int]] = {}
+        for r, c in zip(rows.tolist(), cols.tolist(), strict=True):
+            by_frame.setdefault(r, []).append(c)
+        scale = 4.0 / (self._n * self._window_power)
+        for r in range(power.shape[0]):
+            index = first_index + r * self._hop
+            t_ns = self._segment_t0_ns + round((index + self._n / 2) * NS_PER_S / self._rate)
+            clipped = bool(self._clipped) and self._is_clipped(index, index + self._n)
+            peaks = []
+            for c in by_frame.get(r, ()):
+                k = c + lo
+                p_m, p_0, p_p = power[r, k - 1], power[r, k], power[r, k + 1]
+                denominator = math.log(p_m) - 2 * math.log(p_0) + math.log(p_p)
+                delta = 0.5 * (math.log(p_m) - math.log(p_p)) / denominator if denominator < 0 else 0.0
+                frequency = (k + self._pad_lo + delta) * self._df
+                lobe = float(power[r, k - 2:k + 3].sum())
+                amplitude_rms = math.sqrt(max(lobe * scale, 0.0) / 2.0)
+                level_db = 20 * math.log10(amplitude_rms) if amplitude_rms > 0 else -math.inf
+                if level_db < self.config.min_level_db:
+                    continue
+                peaks.append((frequency, level_db, float(prominence_db[r, c]), p_0))
+            peaks = self._drop_harmonics(peaks)
+            events += self._update_tracks(t_ns, peaks, clipped)
+        return events
+
+    def _drop_harmonics(self, peaks: list[tuple[float, float, float, float]]) -> list:
+        """Keep the strongest peaks that are not harmonics (aliased too) of a stronger kept peak."""
+        peaks.sort(key=lambda p: -p[3])
+        kept: list[tuple[float, float, float, float]] = []
+        for peak in peaks:
+            if not any(self._is_harmonic(peak[0], base[0]) for base in kept):
+                kept.append(peak)
+            if len(kept) >= self.config.max_tones:
+                break
+        return kept
+
+    def _is_harmonic(self, frequency: float, base: float) -> bool:
+        """Whether ``frequency`` is k·base (k = 2…max_harmonic), folded about the Nyquist frequency.
+
+        Saturation in the converter makes harmonics far above the Nyquist frequency
+        that alias back into the band.
+        """
+        rate = self._rate
+        k = np.arange(2, self.config.max_harmonic + 1)
+        folded = np.abs(np.mod(k * base + rate / 2, rate) - rate / 2)
+        tolerance = np.maximum(2 * self._df, k * self.config.harmonic_tolerance_relative * base)
+        return bool(np.any(np.abs(folded - frequency) <= tolerance))
+
+    # -- tracking ----------------------------------------------------------
+    def _tolerance(self, frequency: float) -> float:
+        return max(self.config.track_tolerance_hz, self.config.track_tolerance_relative * frequency)
+
+    def _update_tracks(self, t_ns: int, peaks: list, clipped: bool) -> list[Event]:
+        events: list[Event] = []
+        free = list(peaks)
+        for track in sorted(self._tracks, key=lambda tr: -tr.levels_db[-1]):
+            best = None
+            for peak in free:
+                distance = abs(peak[0] - track.frequency_hz)
+                if distance <= self._tolerance(track.frequency_hz) and (best is None or distance < best[0]):
+                    best = (distance, peak)
+            if best is None:
+                track.missed += 1
+                continue
+            free.remove(best[1])
+            self._extend(track, t_ns, best[1], clipped)
+        for peak in free:
+            if peak[2] >= self.config.prominence_on_db:
+                track = _Track(self._track_count)
+                self._track_count += 1
+                self._extend(track, t_ns, peak, clipped)
+                self._tracks.append(track)
+        remaining = []
+        for track in self._tracks:
+            if track.missed > self.config.hold_frames:
+                events += self._finish(track, "ended")
+                continue
+            if not track.confirmed and not track.rejected and len(track.times_ns) >= self._min_frames:
+                events += self._confirm(track)
+            remaining.append(track)
+        self._tracks = remaining
+        return events
+
+    def _extend(self, track: _Track, t_ns: int, peak: tuple, clipped: bool) -> None:
+        track.times_ns.append(t_ns)
+        track.freqs_hz.append(peak[0])
+        track.levels_db.append(peak[1])
+        track.prominences_db.append(peak[2])
+        track.missed = 0
+        if clipped:
+            track.degraded.add("clipped")
+
+    def _half_frame_ns(self) -> int:
+        return round(self._n / 2 * NS_PER_S / self._rate)
+
+    def _onset_ns(self, track: _Track) -> int:
+        return track.times_ns[0]
+
+    def _confirm(self, track: _Track) -> list[Event]:
+        if self.config.require_brake and self.context is not None:
+            braking = self.context.is_braking(self._onset_ns(track) - self._half_frame_ns(), track.times_ns[-1])
+            if braking is False:
+                track.rejected = True
+                return []
+        track.confirmed = True
+        return [self._event(track, None)]
+
+    def _finish(self, track: _Track, reason: str) -> list[Event]:
+        if not track.confirmed:
+            return []
+        if reason in ("gap", "nan", "rate_change"):
+            track.degraded.add("gap" if reason != "nan" else "nan")
+        return [self._event(track, track.times_ns[-1] + self._half_frame_ns())]
+
+    def _close_all(self, reason: str) -> list[Event]:
+        events: list[Event] = []
+        for track in self._tracks:
+            events += self._finish(track, reason)
+        self._tracks = []
+        return events
+
+    def _event(self, track: _Track, end_ns: int | None) -> Event:
+        freqs = np.asarray(track.freqs_hz)
+        levels = np.asarray(track.levels_db)
+        loudest = int(np.argmax(levels))
+        step = max(1, len(track.times_ns) // 200)
+        start_ns = self._onset_ns(track)
+        data = {
+            "index": track.index,
+            "frequency_hz": float(np.median(freqs)),
+            "peak_frequency_hz": float(freqs[loudest]),
+            "frequency_min_hz": float(freqs.min()),
+            "frequency_max_hz": float(freqs.max()),
+            "frequency_track": [[t / NS_PER_S, float(f)] for t, f in
+                                zip(track.times_ns[::step], track.freqs_hz[::step], strict=True)],
+            "level_db": float(levels.max()),
+            "level_mean_db": float(10 * np.log10(np.mean(10 ** (levels / 10)))),
+            "level_reference": f"dB re 1 {self.unit or 'unit'} RMS",
+            "prominence_db": float(max(track.prominences_db)),
+            "frames": len(track.times_ns),
+        }
+        if self.context is not None:
+            data.update(self.context.summary(start_ns, end_ns or track.times_ns[-1]))
+        event = Event("squeal", self.wheel, start_ns, end_ns, self.channel, data,
+                      tuple(sorted(track.degraded)),
+                      (f"squeal detector: band {self.config.band_hz[0]:g}–{self.config.band_hz[1]:g} Hz, "
+                       f"FFT {self._n} at {self._rate:g} Hz, hop {self._hop}, prominence on/off "
+                       f"{self.config.prominence_on_db:g}/{self.config.prominence_off_db:g} dB",))
+        return event
+
+
+def configure(preset: str = "default", **overrides: object) -> SquealConfig:
+    """A squeal configuration from a named preset with overrides."""
+    try:
+        base = SQUEAL_PRESETS[preset]
+    except KeyError:
+        raise DetectorConfigError(f"unknown squeal preset {preset!r}; available: {', '.join(SQUEAL_PRESETS)}") \
+            from None
+    return replace(base, **overrides) if overrides else base

@@ -1,0 +1,231 @@
+"""Squeal detector, hub-mode identification and resonance on synthetic signals with known truth."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.signal as ss
+
+from detectors.context import BrakeContext
+from detectors.events import Event
+from detectors.hub_mode import HubModeConfig, HubModeIdentifier
+from detectors.resonance import ResonanceDetector
+from detectors.squeal import DetectorConfigError, SquealDetector, configure
+from ingest.blocks import NS_PER_S, Gap, SampleBlock
+from twin import modal_analysis, preset
+from twin.resonance import assess_resonance
+
+FS = 25600.0
+T0_NS = 1_780_000_000 * NS_PER_S
+CHANNEL = "front/caliper_accel"
+
+
+def blocks(x: np.ndarray, size: int, channel: str = CHANNEL, fs: float = FS, t0_ns: int = T0_NS):
+    for seq, i in enumerate(range(0, x.size, size)):
+        yield SampleBlock(channel, "m/s^2", t0_ns + round(i * NS_PER_S / fs), fs, x[i:i + size], seq)
+
+
+def run(detector: SquealDetector, items) -> list[Event]:
+    events: list[Event] = []
+    for item in items:
+        events += detector.feed(item)
+    return events + detector.flush()
+
+
+def closed(events: list[Event]) -> list[Event]:
+    return [e for e in events if not e.is_open]
+
+
+def tone(t: np.ndarray, f: float, amplitude: float, start: float, stop: float) -> np.ndarray:
+    return amplitude * ((t >= start) & (t < stop)) * np.sin(2 * np.pi * f * t)
+
+
+@pytest.fixture
+def two_tones() -> np.ndarray:
+    rng = np.random.default_rng(1)
+    t = np.arange(int(FS * 6)) / FS
+    return rng.normal(0, 2.0, t.size) + tone(t, 1555.3, 50, 1.0, 3.0) + tone(t, 3211.7, 20, 2.0, 4.5)
+
+
+def test_two_simultaneous_tones_are_two_events_with_right_frequency_level_and_times(two_tones):
+    events = closed(run(SquealDetector(CHANNEL, configure("bicycle")), blocks(two_tones, 1024)))
+    assert len(events) == 2
+    low, high = sorted(events, key=lambda e: e.data["frequency_hz"])
+    assert low.data["frequency_hz"] == pytest.approx(1555.3, rel=2e-4)
+    assert high.data["frequency_hz"] == pytest.approx(3211.7, rel=2e-4)
+    assert low.data["level_db"] == pytest.approx(20 * np.log10(50 / np.sqrt(2)), abs=0.5)
+    assert high.data["level_db"] == pytest.approx(20 * np.log10(20 / np.sqrt(2)), abs=0.5)
+    for event, (start, stop) in ((low, (1.0, 3.0)), (high, (2.0, 4.5))):
+        assert (event.start_ns - T0_NS) / NS_PER_S == pytest.approx(start, abs=0.04)
+        assert (event.end_ns - T0_NS) / NS_PER_S == pytest.approx(stop, abs=0.1)
+
+
+def test_open_event_is_announced_before_the_squeal_ends(two_tones):
+    detector = SquealDetector(CHANNEL, configure("bicycle"))
+    for block in blocks(two_tones, 1024):
+        events = detector.feed(block)
+        if events:
+            assert events[0].is_open
+            assert (block.end_ns - T0_NS) / NS_PER_S < 1.2  # within 200 ms of the 1.0 s onset
+            break
+    else:
+        pytest.fail("no event announced")
+
+
+@pytest.mark.parametrize("size", [1, 333, 1024, 4096, 10**7])
+def test_same_events_whatever_the_block_size(two_tones, size):
+    reference = closed(run(SquealDetector(CHANNEL, configure("bicycle")), blocks(two_tones, 1024)))
+    if size == 1:
+        two_tones = two_tones[: int(FS * 1.5)]  # one sample per block is slow: a shorter signal
+        reference = [e for e in run(SquealDetector(CHANNEL, configure("bicycle")), blocks(two_tones, 1024))
+                     if not e.is_open]
+    events = closed(run(SquealDetector(CHANNEL, configure("bicycle")), blocks(two_tones, size)))
+    key = [(e.start_ns, e.end_ns, e.data["frequency_hz"], e.data["level_db"]) for e in events]
+    assert key == [(e.start_ns, e.end_ns, e.data["frequency_hz"], e.data["level_db"]) for e in reference]
+
+
+def test_broadband_noise_impacts_and_groan_are_not_squeal():
+    rng = np.random.default_rng(7)
+    t = np.arange(int(FS * 8)) / FS
+    x = rng.normal(0, 20.0, t.size)  # wire brush: loud broadband
+    for t_impact in (1.0, 2.5, 4.0, 6.3):  # impacts: decaying broadband transients
+        i = int(t_impact * FS)
+        n = int(0.03 * FS)
+        x[i:i + n] += 500 * rng.normal(0, 1, n) * np.exp(-np.arange(n) / (0.005 * FS))
+    x += tone(t, 120.0, 300, 0, 8)  # groan far below the band
+    x += tone(t, 50.0, 100, 0, 8) + tone(t, 150.0, 30, 0, 8)  # mains hum
+    events = run(SquealDetector(CHANNEL, configure("bicycle")), blocks(x, 1024))
+    assert events == []
+
+
+def test_hum_inside_the_band_is_rejected_when_the_brake_is_off():
+    t = np.arange(int(FS * 4)) / FS
+    x = np.random.default_rng(2).normal(0, 1, t.size) + tone(t, 550.0, 30, 0, 4)  # 11th mains harmonic
+    context = BrakeContext("front")
+    pressure = SampleBlock("front/brake_pressure", "bar", T0_NS, 100.0, np.zeros(400))
+    context.feed(pressure)
+    detector = SquealDetector(CHANNEL, configure("bicycle"), context=context)
+    assert run(detector, blocks(x, 1024)) == []
+    # the same tone while braking is squeal, with its brake context
+    context = BrakeContext("front")
+    context.feed(SampleBlock("front/brake_pressure", "bar", T0_NS, 100.0, np.full(400, 30.0)))
+    context.feed(SampleBlock("front/wheel_speed", "km/h", T0_NS, 100.0, np.full(400, 25.0)))
+    events = closed(run(SquealDetector(CHANNEL, configure("bicycle"), context=context), blocks(x, 1024)))
+    assert len(events) == 1
+    assert events[0].data["pressure_mean_bar"] == pytest.approx(30.0)
+    assert events[0].data["speed_mean_kmh"] == pytest.approx(25.0)
+    assert events[0].data["application"] == 0
+
+
+def test_clipping_makes_no_harmonic_events_and_marks_the_event_degraded():
+    t = np.arange(int(FS * 3)) / FS
+    x = np.random.default_rng(3).normal(0, 0.5, t.size) + tone(t, 1555.0, 400, 0.5, 2.5)
+    x = np.round(np.clip(x, -250, 250) / 0.0625) * 0.0625  # saturation at ±250 m/s², int16 steps
+    events = closed(run(SquealDetector(CHANNEL, configure("bicycle")), blocks(x, 1024)))
+    assert [round(e.data["frequency_hz"]) for e in events] == [1555]
+    assert events[0].degraded == ("clipped",)
+
+
+def test_a_gap_ends_the_event_and_is_never_bridged():
+    t = np.arange(int(FS * 4)) / FS
+    x = np.random.default_rng(4).normal(0, 1, t.size) + tone(t, 2000.0, 40, 0.5, 3.5)
+    items = list(blocks(x, 1024))
+    cut = len(items) // 2
+    gap = Gap(CHANNEL, items[cut].t0_ns, items[cut + 5].t0_ns, "lost frames")
+    stream = [*items[:cut], gap, *items[cut + 5:]]
+    events = closed(run(SquealDetector(CHANNEL, configure("bicycle")), stream))
+    assert len(events) == 2
+    first, second = events
+    assert "gap" in first.degraded
+    assert first.end_ns <= gap.start_ns + NS_PER_S * 0.05
+    assert second.start_ns >= gap.end_ns
+
+
+def test_nan_samples_restart_the_analysis():
+    t = np.arange(int(FS * 4)) / FS
+    x = np.random.default_rng(5).normal(0, 1, t.size) + tone(t, 2000.0, 40, 0.5, 3.5)
+    x[int(2.0 * FS):int(2.1 * FS)] = np.nan
+    detector = SquealDetector(CHANNEL, configure("bicycle"))
+    events = closed(run(detector, blocks(x, 1024)))
+    assert detector.nan_samples == int(0.1 * FS)
+    assert len(events) == 2
+    assert events[0].end_ns <= T0_NS + 2.0 * NS_PER_S + 0.05 * NS_PER_S
+    assert events[1].start_ns >= T0_NS + 2.1 * NS_PER_S
+
+
+def test_band_beyond_nyquist_is_refused_with_the_reason():
+    detector = SquealDetector(CHANNEL, configure("default"))  # 1–16 kHz
+    x = np.zeros(2048)
+    with pytest.raises(DetectorConfigError, match="Nyquist"):
+        detector.feed(next(blocks(x, 2048, fs=25600.0)))
+    detector = SquealDetector(CHANNEL, configure("bicycle"))
+    with pytest.raises(DetectorConfigError, match="needs a sample rate above 20000"):
+        detector.feed(next(blocks(x, 2048, fs=8000.0)))
+
+
+def _hub_response(seconds: float, f_n: float, zeta: float, seed: int) -> np.ndarray:
+    """Hub acceleration under white-noise torque (bilinear transform, prewarped at f_n)."""
+    rng = np.random.default_rng(seed)
+    w = 2 * FS * np.tan(np.pi * f_n / FS)  # prewarped: the discrete resonance sits at f_n
+    b, a = ss.bilinear([1, 0, 0], [1, 2 * zeta * w, w**2], FS)
+    x = ss.lfilter(b, a, rng.normal(0, 1, int(seconds * FS)))
+    return x / x.std() * 5.0 + rng.normal(0, 0.1, x.size)
+
+
+def test_hub_mode_identified_within_one_percent_with_damping():
+    x = _hub_response(12.0, 1694.3, 0.01, seed=11)
+    identifier = HubModeIdentifier("front/hub_accel", HubModeConfig(max_quiet_s=6.0))
+    events = run_identifier(identifier, x)
+    modes = [e for e in events if e.kind == "hub_mode"]
+    assert len(modes) == 2
+    for event in modes:
+        assert event.data["frequency_hz"] == pytest.approx(1694.3, rel=0.01)
+        assert event.data["damping_ratio"] == pytest.approx(0.01, rel=0.3)
+        assert 0 < event.data["frequency_std_hz"] < 5
+
+
+def run_identifier(identifier: HubModeIdentifier, x: np.ndarray) -> list[Event]:
+    events: list[Event] = []
+    for block in blocks(x, 1024, channel="front/hub_accel"):
+        events += identifier.feed(block)
+    return events + identifier.flush()
+
+
+def test_softening_wheel_gives_a_drift_event():
+    x = np.concatenate([_hub_response(12.0, 1694.3, 0.01, seed=1), _hub_response(6.0, 1610.0, 0.01, seed=2)])
+    identifier = HubModeIdentifier("front/hub_accel", HubModeConfig(max_quiet_s=6.0))
+    events = run_identifier(identifier, x)
+    drift = [e for e in events if e.kind == "hub_mode_drift"]
+    assert len(drift) == 1
+    assert drift[0].data["drop_percent"] == pytest.approx(100 * (1694.3 - 1610) / 1694.3, abs=1.0)
+    steady = run_identifier(HubModeIdentifier("front/hub_accel", HubModeConfig(max_quiet_s=6.0)),
+                            _hub_response(18.0, 1694.3, 0.01, seed=3))
+    assert not [e for e in steady if e.kind == "hub_mode_drift"]
+
+
+def test_resonance_uses_identified_mode_when_there_is_one_else_the_twin():
+    twin_hub = modal_analysis(preset("bicycle")).hub_mode  # 1694.3 Hz, ζ 1 %
+    squeal = Event("squeal", "front", T0_NS, T0_NS + NS_PER_S, CHANNEL, {"frequency_hz": 1700.0})
+    detector = ResonanceDetector(twin_hub)
+    assessed = detector.assess(squeal)
+    assert assessed.data["hub_frequency_source"] == "twin"
+    assert assessed.data["resonant"] is True
+    bandwidth = 2 * twin_hub.damping_ratio * twin_hub.natural_frequency_hz
+    expected = (1700.0 - twin_hub.natural_frequency_hz) / bandwidth
+    assert assessed.data["distance_half_power_bandwidths"] == pytest.approx(expected, rel=1e-9)
+    identifier = HubModeIdentifier("front/hub_accel")
+    run_identifier(identifier, _hub_response(4.0, 1550.0, 0.01, seed=5))
+    assessed = ResonanceDetector(twin_hub, identifier).assess(squeal)
+    assert assessed.data["hub_frequency_source"] == "identified"
+    assert assessed.data["resonant"] is False
+    assert assessed.data["hub_frequency_hz"] == pytest.approx(1550.0, rel=0.01)
+
+
+def test_resonance_threshold_and_amplification():
+    at_peak = assess_resonance(1000.0, 1000.0, 0.01)
+    assert at_peak.amplification == pytest.approx(50.0, rel=1e-9)
+    assert at_peak.resonant
+    edge = assess_resonance(1040.0, 1000.0, 0.01)  # exactly 2 half-power bandwidths
+    assert edge.distance_bandwidths == pytest.approx(2.0)
+    assert edge.resonant
+    assert not assess_resonance(1041.0, 1000.0, 0.01).resonant
