@@ -67,3 +67,91 @@ class SNCurve:
 
     def as_dict(self) -> dict[str, float | None]:
         return asdict(self)
+
+
+def turning_points(history: ArrayLike) -> NDArray:
+    """Reversals of a load history (local extrema, plateaus collapsed), ends included.
+
+    Rainflow counting depends only on the reversals, so counting them instead
+    of the raw samples gives the same cycles with about two points per cycle.
+    """
+    x = np.asarray(history, dtype=float)
+    if x.size < 3:
+        return x.copy()
+    step = np.diff(x)
+    moving = step != 0
+    if not moving.all():  # collapse plateaus
+        x = np.concatenate([x[:1], x[1:][moving]])
+        step = step[moving]
+        if x.size < 3:
+            return x
+    rising = step > 0
+    reversal = np.flatnonzero(rising[1:] != rising[:-1]) + 1
+    return np.concatenate([x[:1], x[reversal], x[-1:]])
+
+
+@dataclass(frozen=True)
+class CycleCount:
+    """Rainflow cycles of a stress history: ranges, means and counts (0.5 or 1)."""
+
+    ranges_pa: NDArray
+    means_pa: NDArray
+    counts: NDArray
+
+    @property
+    def cycles(self) -> float:
+        return float(self.counts.sum())
+
+
+def rainflow_cycles(stress_pa: ArrayLike) -> CycleCount:
+    """Rainflow counting (ASTM E1049-85) on the turning points of a stress history.
+
+    Vectorised four-point method: in reversals a, b, c, d, the range b–c is a
+    closed cycle when it is no larger than a–b and c–d; b and c are then removed.
+    Non-overlapping closures are removed together, pass after pass, until none
+    is left; the residue counts as half cycles. Closure is order-independent,
+    so this gives the cycles of the ASTM three-point algorithm (checked against
+    the ``rainflow`` package in the tests).
+    """
+    y = turning_points(stress_pa)
+    full_ranges: list[NDArray] = []
+    full_means: list[NDArray] = []
+    while y.size >= 4:
+        r = np.abs(np.diff(y))
+        closing = np.flatnonzero((r[1:-1] <= r[:-2]) & (r[1:-1] <= r[2:])) + 1  # index of b
+        if closing.size == 0:
+            break
+        if closing.size > 1:
+            # closures sharing points cannot be taken together: keep every other one of a
+            # chain of neighbours, then drop any still closer than three reversals
+            chain_start = np.concatenate([[True], np.diff(closing) >= 3])
+            start_index = np.maximum.accumulate(np.where(chain_start, np.arange(closing.size), 0))
+            closing = closing[(np.arange(closing.size) - start_index) % 2 == 0]
+            closing = closing[np.concatenate([[True], np.diff(closing) >= 3])]
+        b, c = y[closing], y[closing + 1]
+        full_ranges.append(np.abs(c - b))
+        full_means.append((b + c) / 2)
+        keep = np.ones(y.size, dtype=bool)
+        keep[closing] = False
+        keep[closing + 1] = False
+        y = y[keep]
+    half_ranges = np.abs(np.diff(y))
+    half_means = (y[1:] + y[:-1]) / 2
+    ranges = np.concatenate([*full_ranges, half_ranges])
+    means = np.concatenate([*full_means, half_means])
+    full = sum(a.size for a in full_ranges)
+    counts = np.concatenate([np.ones(full), np.full(half_ranges.size, 0.5)])
+    return CycleCount(ranges, means, counts)
+
+
+def damage_from_stress(stress_pa: ArrayLike, curve: SNCurve, preload_pa: float) -> tuple[float, CycleCount]:
+    """Miner damage of a twist-stress history on top of the spoke preload.
+
+    Returns the damage and the cycles counted (an event too short to close a
+    single cycle gives zero damage and an empty or half-cycle count).
+    """
+    counted = rainflow_cycles(stress_pa)
+    if counted.counts.size == 0:
+        return 0.0, counted
+    damage = curve.damage(counted.ranges_pa / 2.0, counted.means_pa + preload_pa, counted.counts)
+    return damage, counted

@@ -23,6 +23,10 @@ from twin.parameters import BrakeParameters
 #: treated as real (an overdamped, non-oscillating mode).
 REAL_EIGENVALUE_TOLERANCE = 1e-9
 
+#: A growth rate below this fraction of |λ| is round-off of a marginally stable
+#: mode (e.g. μ = 0, where the exact real parts are zero), not squeal.
+MARGINAL_GROWTH_TOLERANCE = 1e-10
+
 
 @dataclass(frozen=True)
 class Mode:
@@ -55,7 +59,8 @@ class Mode:
 
     @property
     def is_unstable(self) -> bool:
-        return self.eigenvalue.real > 0.0 and self.eigenvalue.imag > 0.0
+        growth = self.eigenvalue.real
+        return growth > MARGINAL_GROWTH_TOLERANCE * abs(self.eigenvalue) and self.eigenvalue.imag > 0.0
 
 
 @dataclass(frozen=True)

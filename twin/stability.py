@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass
 
@@ -10,7 +11,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import brentq
 
 from twin.linear import linearise, subsystem_state_matrix
-from twin.modal import HubMode, Mode
+from twin.modal import MARGINAL_GROWTH_TOLERANCE, HubMode, Mode
 from twin.parameters import PARAMETER_INFO, BrakeParameters, ParameterError
 
 
@@ -72,14 +73,19 @@ def find_boundary(
     if not 0 < start < stop:
         raise ParameterError(f"search range for {key} must satisfy 0 < start < stop")
     grid = np.geomspace(start, stop, points)
-    rates = growth_rates(params, **{key: grid})[0]
+    rates, freqs = growth_rates(params, **{key: grid})
+    # Growth rates within round-off of zero (a marginally stable system, e.g. μ = 0) have no sign.
+    marginal = np.abs(rates) <= MARGINAL_GROWTH_TOLERANCE * np.hypot(rates, 2 * math.pi * freqs)
+    signs = np.where(marginal, 0.0, np.sign(rates))
+    significant = np.nonzero(signs)[0]
     crossings = []
-    for i in np.nonzero(np.sign(rates[:-1]) != np.sign(rates[1:]))[0]:
-        crossings.append(
-            brentq(lambda x: _max_growth(params, key, x), grid[i], grid[i + 1], xtol=1e-12,
-                   rtol=1e-10)
-        )
-    return Boundary(key, (start, stop), tuple(crossings), bool(rates[0] > 0), bool(rates[-1] > 0))
+    for i, j in itertools.pairwise(significant):
+        if signs[i] != signs[j]:
+            crossings.append(
+                brentq(lambda x: _max_growth(params, key, x), grid[i], grid[j], xtol=1e-12,
+                       rtol=1e-10)
+            )
+    return Boundary(key, (start, stop), tuple(crossings), bool(signs[0] > 0), bool(signs[-1] > 0))
 
 
 def critical_speed(
