@@ -124,9 +124,10 @@ class EventStore:
             self._db.execute("PRAGMA synchronous = FULL")
             if not exists:
                 self._db.executescript(_SCHEMA)
-            with self._transaction():
-                self._db.execute("INSERT OR IGNORE INTO meta VALUES ('schema_version', ?)", (str(SCHEMA_VERSION),))
-                self._db.execute("INSERT OR IGNORE INTO meta VALUES ('application', 'squealguard')")
+                with self._transaction():
+                    self._db.execute("INSERT OR IGNORE INTO meta VALUES ('schema_version', ?)",
+                                     (str(SCHEMA_VERSION),))
+                    self._db.execute("INSERT OR IGNORE INTO meta VALUES ('application', 'squealguard')")
         except sqlite3.OperationalError as exc:
             if "locked" in str(exc) or "busy" in str(exc):
                 raise StoreError(f"{self.path}: the event store is locked by another process "
