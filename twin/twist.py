@@ -1,0 +1,75 @@
+"""Hub–rim twist from a hub tangential accelerometer, and from the brake side.
+
+Measured: a tangential accelerometer at radius r_a on the hub sees
+a ≈ r_a q̈_H, so in the squeal band Q_H(f) = −A(f) / (r_a (2πf)²). The
+division is done in the frequency domain on the band only (no time-domain
+integration, hence no drift), with cosine-tapered band edges; the analytic
+signal gives the envelope.
+
+Predicted (the virtual sensor): the twin's mode shape turns the brake-side
+vibration into q_H through the hub response, |q_H| = |q_H / q_sensor| ·
+|a_sensor| / ω².
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+
+@dataclass(frozen=True)
+class TwistHistory:
+    """Twist q_H(t) in a band, with its envelope."""
+
+    t0_s: float
+    sample_rate_hz: float
+    twist_rad: NDArray
+    envelope_rad: NDArray
+
+    def amplitude_rad(self, quantile: float = 0.99) -> float:
+        """Twist amplitude: a high quantile of the envelope (robust to single noisy samples)."""
+        if self.envelope_rad.size == 0:
+            return 0.0
+        return float(np.quantile(self.envelope_rad, quantile))
+
+
+def band_twist(acceleration: ArrayLike, sample_rate_hz: float, radius_m: float,
+               band_hz: tuple[float, float], taper_relative: float = 0.1, t0_s: float = 0.0) -> TwistHistory:
+    """Twist history in ``band_hz`` from hub tangential acceleration (m/s²).
+
+    Raises
+    ------
+    ValueError
+        For a radius that is not > 0, or a band outside (0, Nyquist).
+    """
+    if not radius_m > 0:
+        raise ValueError(f"hub accelerometer radius must be > 0 m, got {radius_m!r}")
+    low, high = band_hz
+    if not 0 < low < high < sample_rate_hz / 2:
+        raise ValueError(f"twist band {low:g}–{high:g} Hz must lie inside (0, {sample_rate_hz / 2:g}) Hz")
+    a = np.asarray(acceleration, dtype=float)
+    n = a.size
+    if n < 4:
+        empty = np.empty(0)
+        return TwistHistory(t0_s, sample_rate_hz, empty, empty)
+    spectrum = np.fft.fft(a - a.mean())
+    freqs = np.fft.fftfreq(n, 1.0 / sample_rate_hz)
+    f = np.abs(freqs)
+    taper = max(taper_relative * (high - low), 2 * sample_rate_hz / n)
+    weight = np.clip((f - (low - taper)) / taper, 0, 1) * np.clip(((high + taper) - f) / taper, 0, 1)
+    weight = 0.5 - 0.5 * np.cos(np.pi * weight)  # raised-cosine edges
+    with np.errstate(divide="ignore", invalid="ignore"):
+        gain = np.where(f > 0, -weight / (radius_m * (2 * np.pi * f) ** 2), 0.0)
+    analytic = np.where(freqs > 0, 2.0, 0.0) * gain * spectrum
+    q = np.fft.ifft(analytic)
+    return TwistHistory(t0_s, sample_rate_hz, q.real, np.abs(q))
+
+
+def predicted_twist_amplitude(sensor_acceleration_amplitude: float, frequency_hz: float,
+                              twist_per_sensor_displacement: float) -> float:
+    """Virtual sensor: |q_H| from a brake-side acceleration amplitude at the squeal frequency."""
+    omega = 2 * math.pi * frequency_hz
+    return abs(twist_per_sensor_displacement) * abs(sensor_acceleration_amplitude) / omega**2
