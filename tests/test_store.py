@@ -72,7 +72,7 @@ def test_corrupt_or_foreign_files_are_refused_and_left_untouched(tmp_path):
     garbage = tmp_path / "garbage.db"
     garbage.write_bytes(b"this is not sqlite at all" * 100)
     before = garbage.read_bytes()
-    with pytest.raises(StoreError, match="garbage.db: not a usable event store"):
+    with pytest.raises(StoreError, match=r"garbage\.db: not a usable event store"):
         EventStore(garbage)
     assert garbage.read_bytes() == before
     foreign = tmp_path / "foreign.db"
