@@ -62,6 +62,21 @@ class SampleBlock:
         object.__setattr__(self, "samples", samples)
         object.__setattr__(self, "t0_ns", int(self.t0_ns))
 
+    @classmethod
+    def trusted(cls, channel: str, unit: str, t0_ns: int, sample_rate_hz: float, samples: NDArray,
+                sequence: int = 0, source: str = "", degraded: tuple[str, ...] = ()) -> SampleBlock:
+        """Fast constructor for readers that already guarantee the invariants.
+
+        ``samples`` must be a 1-D array that nobody else writes to (it is made
+        read-only here), ``t0_ns`` an int and ``sample_rate_hz`` > 0. Skips the
+        checks of ``__init__``, which cost more than decoding a block.
+        """
+        block = object.__new__(cls)
+        samples.flags.writeable = False
+        block.__dict__.update(channel=channel, unit=unit, t0_ns=t0_ns, sample_rate_hz=sample_rate_hz,
+                              samples=samples, sequence=sequence, source=source, degraded=degraded)
+        return block
+
     @property
     def n_samples(self) -> int:
         return int(self.samples.shape[0])

@@ -17,7 +17,7 @@ from monitor import __version__
 from monitor.errors import SquealguardError
 from twin import ParameterError
 
-COMMAND_MODULES: tuple[str, ...] = ("monitor.commands.twin",)
+COMMAND_MODULES: tuple[str, ...] = ("monitor.commands.twin", "monitor.commands.inspect", "monitor.commands.simulate")
 
 DESCRIPTION = """\
 squealguard watches brake squeal on wheels with a soft hub–rim connection

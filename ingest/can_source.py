@@ -1,0 +1,329 @@
+"""CAN logs (every format python-can reads) as a stream of sample blocks.
+
+The frames are read with python-can's readers (``can.LogReader`` picks the
+reader by suffix: asc, blf, csv, db, log, mf4, trc, also ``.asc.gz`` and any
+reader plug-in), collected in batches of ``batch_frames`` frames and decoded
+with a DBC by :class:`ingest.can_decode.CanDecoder`, so memory stays bounded
+however long the log is.
+
+Text logs are read through a line counter, so a malformed line is reported with
+its line number; reading resumes on the next line (the reader is restarted with
+the file's header replayed). A binary log that cannot be read further is
+reported with the index and time of the last good frame, and what was read
+before is delivered.
+
+Timestamps: ASC logs are read with absolute timestamps (from the ``date`` /
+``Begin Triggerblock`` header, millisecond precision, local time as python-can
+reads it); when that date is not understood they fall back to relative time.
+"""
+
+from __future__ import annotations
+
+import gzip
+from collections.abc import Iterator
+from pathlib import Path
+from typing import IO, Any
+
+import can
+from can.io.player import MESSAGE_READERS
+
+from ingest.blocks import NS_PER_S, StreamItem
+from ingest.can_decode import (
+    DEFAULT_DBC,
+    SIGNAL_SLOT_NS,
+    BatchBuilder,
+    CanDecoder,
+    Dbc,
+    SampleFrameLayout,
+    load_dbc,
+)
+from ingest.errors import EmptyFileError, IngestError
+from ingest.mapping import ChannelMapping
+from ingest.schema import ACCEL_BLOCK_SAMPLES
+from ingest.source import (
+    ChannelInfo,
+    Source,
+    SourceReport,
+    TimeWindow,
+    format_time_ns,
+)
+
+#: Text formats, read line by line so that damage has a line number.
+TEXT_SUFFIXES = (".asc", ".log", ".csv", ".trc")
+#: Lines remembered from the start of a text log to replay its header after a malformed line.
+HEADER_LINES_KEPT = 200
+#: Malformed lines after which reading a text log stops.
+MAX_MALFORMED_LINES = 1000
+BATCH_FRAMES = 16384
+
+
+def can_log_suffixes() -> tuple[str, ...]:
+    """Suffixes python-can reads (including installed reader plug-ins)."""
+    try:
+        from can.io.player import _update_reader_plugins
+
+        _update_reader_plugins()
+    except ImportError:  # older python-can: no plug-in hook
+        pass
+    return tuple(sorted(MESSAGE_READERS))
+
+
+class LineTracker:
+    """A text file as python-can readers iterate it, counting lines and replaying a header.
+
+    ``close`` is a no-op: python-can readers close their file when they stop,
+    but after a malformed line the same file goes on to a new reader.
+    """
+
+    def __init__(self, stream: IO[str]) -> None:
+        self._stream = stream
+        self.line = 0
+        self.last = ""
+        self.head: list[str] = []
+        self._replay: list[str] = []
+        self.closed = False
+
+    def __iter__(self) -> LineTracker:
+        return self
+
+    def __next__(self) -> str:
+        if self._replay:
+            return self._replay.pop(0)
+        text = next(self._stream)
+        self.line += 1
+        self.last = text
+        if len(self.head) < HEADER_LINES_KEPT:
+            self.head.append(text)
+        return text
+
+    def readline(self) -> str:
+        try:
+            return next(self)
+        except StopIteration:
+            return ""
+
+    def replay(self, lines: list[str]) -> None:
+        """Serve ``lines`` before the rest of the file (to a new reader)."""
+        self._replay = list(lines)
+
+    def close(self) -> None:
+        """Ignored (see the class docstring)."""
+
+
+def _resolve_dbc(dbc: str | Path | Dbc | None) -> Dbc:
+    if isinstance(dbc, Dbc):
+        return dbc
+    return load_dbc(dbc if dbc is not None else DEFAULT_DBC)
+
+
+def dbc_channels(dbc: Dbc, mapping: ChannelMapping, block_samples: int = ACCEL_BLOCK_SAMPLES
+                 ) -> dict[str, ChannelInfo]:
+    """Channels a DBC and a mapping can deliver (what a CAN source knows before reading)."""
+    decoder = CanDecoder(dbc, mapping, str(dbc.path), SourceReport(str(dbc.path)), block_samples=block_samples)
+    out: dict[str, ChannelInfo] = {}
+    for message, signal, target in decoder.expected_channels():
+        layout = decoder.layout(message)
+        if layout is not None:
+            rate, kind = layout.sample_rate_hz, "sample_block"
+        else:
+            rate, kind = (1000.0 / message.cycle_time if message.cycle_time else 0.0), "signal"
+        source_name = f"{message.name}.{signal}" if signal else message.name
+        out[target.channel] = ChannelInfo(name=target.channel, unit=target.unit, sample_rate_hz=rate,
+                                          role=target.role, wheel=target.wheel, source_name=source_name,
+                                          kind=kind, description=str(message.comment or ""))
+    return out
+
+
+class CanLogSource(Source):
+    """A CAN log file decoded with a DBC.
+
+    Parameters
+    ----------
+    path
+        The log (``.asc``, ``.blf``, ``.trc``, ``.log``, ``.csv``, ``.mf4``, ``.db``, ``.asc.gz``, …).
+    dbc
+        DBC file or loaded :class:`~ingest.can_decode.Dbc` (default: squealguard's own DBC).
+    mapping
+        Channel mapping.
+    window
+        Time window: blocks whose t0 is in it (the log is read up to just past its end).
+    batch_frames
+        Frames decoded at a time (bounds memory).
+    block_samples
+        Samples per block of the sample-block streams.
+    reorder_frames
+        Frames held back per sample-block stream to reorder late frames.
+    """
+
+    format_name = "can-log"
+
+    def __init__(self, path: str | Path, *, dbc: str | Path | Dbc | None = None,
+                 mapping: ChannelMapping | None = None, window: TimeWindow | None = None,
+                 batch_frames: int = BATCH_FRAMES, block_samples: int = ACCEL_BLOCK_SAMPLES,
+                 reorder_frames: int | None = None, **_options: Any) -> None:
+        super().__init__(str(path), mapping, window)
+        self.path = Path(path)
+        if not self.path.exists():
+            raise IngestError(f"{self.path}: no such file")
+        if self.path.stat().st_size == 0:
+            raise EmptyFileError(f"{self.path}: empty file (0 bytes); expected a CAN log")
+        self.suffix = self._suffix()
+        self.dbc = _resolve_dbc(dbc)
+        self.batch_frames = batch_frames
+        self.block_samples = block_samples
+        self.reorder_frames = reorder_frames
+
+    def _suffix(self) -> str:
+        suffixes = [s.lower() for s in self.path.suffixes]
+        compressed = bool(suffixes) and suffixes[-1] == ".gz"
+        suffix = (suffixes[-2] if len(suffixes) >= 2 else "") if compressed else (suffixes[-1] if suffixes else "")
+        known = can_log_suffixes()
+        if suffix not in known:
+            raise IngestError(f"{self.path}: python-can has no reader for {suffix or 'files without a suffix'} "
+                              f"(it reads {', '.join(known)})")
+        return suffix + (".gz" if compressed else "")
+
+    def _decoder(self, report: SourceReport, window: TimeWindow) -> CanDecoder:
+        kwargs: dict[str, Any] = {"window": window, "block_samples": self.block_samples,
+                                  "position_name": "line" if self.suffix.split(".gz")[0] in TEXT_SUFFIXES
+                                  else "frame"}
+        if self.reorder_frames is not None:
+            kwargs["reorder_frames"] = self.reorder_frames
+        return CanDecoder(self.dbc, self.mapping, self.name, report, **kwargs)
+
+    @property
+    def channels(self) -> dict[str, ChannelInfo]:
+        return dbc_channels(self.dbc, self.mapping, self.block_samples)
+
+    # ----------------------------------------------------------------- frames
+    def _open_text(self) -> IO[str]:
+        if self.suffix.endswith(".gz"):
+            return gzip.open(self.path, mode="rt", encoding="utf-8", errors="replace")
+        return open(self.path, encoding="utf-8", errors="replace")
+
+    def _messages(self, report: SourceReport) -> Iterator[tuple[int, can.Message]]:
+        base = self.suffix.split(".gz")[0]
+        if base in TEXT_SUFFIXES:
+            yield from self._text_messages(report, MESSAGE_READERS[base])
+        else:
+            yield from self._binary_messages(report)
+
+    def _text_messages(self, report: SourceReport, reader_class: type) -> Iterator[tuple[int, can.Message]]:
+        kwargs: dict[str, Any] = {}
+        base = self.suffix.split(".gz")[0]
+        if base == ".asc":
+            kwargs["relative_timestamp"] = False
+        delivered = 0
+        with self._open_text() as stream:
+            tracker = LineTracker(stream)
+            prelude: list[str] | None = None
+            malformed = 0
+            while True:
+                reader = reader_class(tracker, **kwargs)
+                try:
+                    for message in reader:
+                        if prelude is None:
+                            prelude = tracker.head[:max(tracker.line - 1, 0)]
+                        delivered += 1
+                        yield tracker.line, message
+                    break
+                except Exception as exc:  # python-can raises ValueError, IndexError, … on a bad line
+                    text = str(exc)
+                    if base == ".asc" and delivered == 0 and "datetime" in text and kwargs.get("relative_timestamp") \
+                            is False:
+                        report.warning("timestamps", f"{self.name}: line {tracker.line}: the date "
+                                                     f"{tracker.last.strip()!r} is not understood ({text}); "
+                                                     f"timestamps are relative to the start of the log")
+                        kwargs["relative_timestamp"] = True
+                        stream.seek(0)
+                        tracker = LineTracker(stream)
+                        continue
+                    malformed += 1
+                    report.error("malformed-line", f"{self.name}: line {tracker.line}: cannot parse "
+                                                   f"{tracker.last.strip()[:100]!r} ({type(exc).__name__}: {exc}); "
+                                                   f"line skipped")
+                    if malformed >= MAX_MALFORMED_LINES:
+                        report.error("malformed-line", f"{self.name}: {malformed} malformed lines; reading stops at "
+                                                       f"line {tracker.line}")
+                        break
+                    replay = prelude if prelude is not None else tracker.head[:max(tracker.line - 1, 0)]
+                    tracker.replay(replay)
+
+    def _binary_messages(self, report: SourceReport) -> Iterator[tuple[int, can.Message]]:
+        position = 0
+        last_t: float | None = None
+        try:
+            reader = can.LogReader(str(self.path))
+        except Exception as exc:
+            report.error("corrupt-log", f"{self.name}: python-can cannot open this {self.suffix} log: "
+                                        f"{type(exc).__name__}: {exc}")
+            return
+        try:
+            for message in reader:
+                position += 1
+                last_t = message.timestamp
+                yield position, message
+            declared = getattr(reader, "file_size", None)  # BLF: the header gives the file size
+            actual = self.path.stat().st_size
+            if isinstance(declared, int) and declared > actual:
+                after = f"frame {position} ({format_time_ns(round(last_t * NS_PER_S))})" if last_t is not None \
+                    else "the header"
+                report.error("truncated", f"{self.name}: the BLF header says {declared} bytes, the file has {actual}: "
+                                          f"truncated after {after}; what was read before is delivered")
+        except Exception as exc:  # truncated or corrupt binary log
+            after = f"after frame {position} ({format_time_ns(round(last_t * NS_PER_S))})" if last_t is not None \
+                else "before the first frame"
+            report.error("corrupt-log", f"{self.name}: cannot read past {after}: {type(exc).__name__}: {exc}; "
+                                        f"the rest of the file is skipped, what was read before is delivered")
+        finally:
+            try:
+                reader.stop()
+            except Exception:  # closing a damaged file may fail again; nothing more to report
+                pass
+
+    # -------------------------------------------------------------- iteration
+    def _items(self, report: SourceReport) -> Iterator[StreamItem]:
+        if not self.dbc.strict:
+            report.warning("dbc-non-strict", f"{self.dbc.path}: does not load strictly ({self.dbc.problem}); "
+                                             f"loaded non-strict")
+        report.note(f"{self.name}: read with python-can ({self.suffix}), decoded with {self.dbc.path.name}")
+        window: TimeWindow | None = None if self.window.relative else self.window
+        decoder: CanDecoder | None = None
+        margin_ns = self._margin_ns()
+        builder = BatchBuilder()
+        for position, message in self._messages(report):
+            t_ns = round(message.timestamp * NS_PER_S)
+            if window is None:
+                window = self.window.resolve(t_ns)
+            if decoder is None:
+                decoder = self._decoder(report, window)
+                report.window_ns = (window.start_ns, window.end_ns)
+            if window.start_ns is not None and t_ns < window.start_ns - margin_ns:
+                continue
+            if window.end_ns is not None and t_ns >= window.end_ns + margin_ns:
+                break
+            builder.add(message, position)
+            if len(builder) >= self.batch_frames:
+                yield from decoder.feed(builder.build())
+        if decoder is None:
+            decoder = self._decoder(report, window or TimeWindow())
+        if len(builder):
+            yield from decoder.feed(builder.build())
+        yield from decoder.finish()
+
+    def _margin_ns(self) -> int:
+        """Frames read beyond the window so that blocks at its edges are complete."""
+        longest = SIGNAL_SLOT_NS
+        for message in self.dbc.db.messages:
+            try:
+                layout = SampleFrameLayout.from_message(message)
+            except ValueError:
+                layout = None
+            if layout is not None:
+                longest = max(longest, round(self.block_samples / layout.sample_rate_hz * NS_PER_S))
+        return 2 * longest + NS_PER_S // 10
+
+
+def open_can_log(path: str | Path, **options: Any) -> CanLogSource:
+    """Opener registered as format ``can-log``."""
+    return CanLogSource(path, **options)

@@ -1,0 +1,739 @@
+"""MCAP recordings as a stream of sample blocks.
+
+Reads the squealguard recording format (``squealguard.SampleBlock`` protobuf
+messages, ``docs/recording-format.md``) and ``foxglove.RawAudio`` channels
+(microphones recorded with Foxglove tools).
+
+How damage is handled:
+
+- The chunk index (summary section) is used when the file has one: chunks are
+  read one at a time, a chunk that cannot be read or fails its CRC is skipped
+  with an :class:`~ingest.source.Issue` naming its number and byte offset, and
+  the affected channels get a :class:`~ingest.blocks.Gap`; later chunks are
+  still read. A time window reads only the chunks whose time range overlaps it.
+- Without a readable footer and summary (a truncated or unfinished recording),
+  or from a non-seekable stream, the file is read sequentially with
+  ``mcap.stream_reader.StreamReader`` up to the damage.
+- An empty file or one without the MCAP magic raises
+  :class:`~ingest.errors.EmptyFileError` / :class:`~ingest.errors.NotMcapError`.
+"""
+
+from __future__ import annotations
+
+import heapq
+import io
+import struct
+import zlib
+from collections.abc import Callable, Iterator
+from operator import itemgetter
+from pathlib import Path
+from typing import IO, Any
+
+import numpy as np
+import zstandard
+from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
+from mcap.data_stream import ReadDataStream
+from mcap.exceptions import EndOfFile
+from mcap.opcode import Opcode
+from mcap.reader import FOOTER_SIZE
+from mcap.records import (
+    Attachment,
+    Channel,
+    Chunk,
+    ChunkIndex,
+    DataEnd,
+    Footer,
+    Message,
+    Metadata,
+    Schema,
+    Statistics,
+)
+from mcap.stream_reader import MAGIC_SIZE, StreamReader
+from mcap.summary import Summary
+
+from ingest.blocks import NS_PER_S, SampleBlock, StreamItem
+from ingest.errors import EmptyFileError, IngestError, NotMcapError
+from ingest.mapping import ChannelMapping, Target
+from ingest.schema import ENCODING_NAMES, ENCODINGS, SCHEMA_NAME, SampleBlockMessage
+from ingest.source import (
+    ChannelInfo,
+    Source,
+    SourceReport,
+    StreamChecker,
+    TimeWindow,
+    format_time_ns,
+)
+
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+#: ``SampleBlock.degraded`` of a block with saturated integer samples.
+CLIPPED = ("clipped",)
+RAW_AUDIO_SCHEMA = "foxglove.RawAudio"
+
+
+class CountingReader:
+    """A file wrapper that counts the bytes read (so tests can check a window reads little).
+
+    Not an ``io.RawIOBase``: mcap's ``StreamReader`` would wrap that in a
+    ``BufferedReader`` whose read-ahead would spoil the byte offsets.
+    """
+
+    def __init__(self, stream: IO[bytes]) -> None:
+        self._stream = stream
+        self.bytes_read = 0
+        self._position = 0
+        try:
+            self._seekable = stream.seekable()
+        except (AttributeError, OSError):
+            self._seekable = False
+
+    def read(self, size: int = -1) -> bytes:
+        data = self._stream.read(size)
+        self.bytes_read += len(data)
+        self._position += len(data)
+        return data
+
+    def seek(self, offset: int, whence: int = io.SEEK_SET) -> int:
+        self._position = self._stream.seek(offset, whence)
+        return self._position
+
+    def tell(self) -> int:
+        return self._position
+
+    def seekable(self) -> bool:
+        return self._seekable
+
+
+_UNKNOWN = object()
+#: A message as the reader handles it: (log_time, channel_id, sequence, data).
+Msg = tuple[int, int, int, bytes]
+_MESSAGE_HEADER = struct.Struct("<HIQQ")
+_RECORD_HEADER = struct.Struct("<BQ")
+
+
+def chunk_records(chunk: Chunk, validate_crc: bool = True) -> list[Msg | Schema | Channel]:
+    """The messages (as :data:`Msg` tuples), Schema and Channel records of a chunk.
+
+    Like ``mcap.stream_reader.breakup_chunk``, but parses the message headers with
+    one ``struct`` call each (the per-message cost is most of the read time).
+
+    Raises
+    ------
+    ValueError
+        On a CRC mismatch or a record that runs past the end of the chunk.
+    """
+    if chunk.compression == "zstd":
+        data = zstandard.decompress(chunk.data, chunk.uncompressed_size)
+    elif chunk.compression == "lz4":
+        import lz4.frame
+
+        data = lz4.frame.decompress(chunk.data)
+    elif chunk.compression == "":
+        data = chunk.data
+    else:
+        raise ValueError(f"unsupported chunk compression {chunk.compression!r}")
+    if len(data) != chunk.uncompressed_size:
+        raise ValueError(f"chunk decompresses to {len(data)} bytes, its header says {chunk.uncompressed_size}")
+    if validate_crc and chunk.uncompressed_crc != 0:
+        crc = zlib.crc32(data)
+        if crc != chunk.uncompressed_crc:
+            raise ValueError(f"chunk CRC mismatch: stored 0x{chunk.uncompressed_crc:08x}, computed 0x{crc:08x}")
+    view = memoryview(data)
+    records: list[Msg | Schema | Channel] = []
+    position, size = 0, len(data)
+    unpack_record, unpack_message = _RECORD_HEADER.unpack_from, _MESSAGE_HEADER.unpack_from
+    while position < size:
+        opcode, length = unpack_record(view, position)
+        body = position + 9
+        position = body + length
+        if position > size:
+            raise ValueError(f"record at byte {body - 9} of the chunk runs past its end")
+        if opcode == Opcode.MESSAGE:
+            channel_id, sequence, log_time, _ = unpack_message(view, body)
+            records.append((log_time, channel_id, sequence, bytes(view[body + 22:position])))
+        elif opcode in (Opcode.SCHEMA, Opcode.CHANNEL):
+            stream = ReadDataStream(io.BytesIO(view[body:position]))
+            records.append(Schema.read(stream) if opcode == Opcode.SCHEMA else Channel.read(stream))
+    return records
+
+
+def _message_class(schema: Schema) -> Any:
+    """Protobuf message class of a schema from its FileDescriptorSet."""
+    fds = descriptor_pb2.FileDescriptorSet.FromString(schema.data)
+    pool = descriptor_pool.DescriptorPool()
+    pending = {f.name: f for f in fds.file}
+    added: set[str] = set()
+
+    def add(name: str) -> None:
+        if name in added or name not in pending:
+            return
+        for dependency in pending[name].dependency:
+            add(dependency)
+        pool.Add(pending[name])
+        added.add(name)
+
+    for name in list(pending):
+        add(name)
+    return message_factory.GetMessageClass(pool.FindMessageTypeByName(schema.name))
+
+
+class McapSource(Source):
+    """An MCAP recording.
+
+    Parameters
+    ----------
+    path
+        The ``.mcap`` file.
+    mapping
+        Channel mapping (default: built-in rules for squealguard's recordings).
+    window
+        Time window; served from the chunk index when the file has one.
+    validate_crcs
+        Check chunk CRCs (default True): a corrupt chunk becomes a Gap, not garbage.
+    stream
+        Read from this (possibly non-seekable) binary stream instead of opening ``path``;
+        ``path`` then only names it in messages. A non-seekable stream is read sequentially.
+    """
+
+    format_name = "mcap"
+
+    def __init__(self, path: str | Path, *, mapping: ChannelMapping | None = None, window: TimeWindow | None = None,
+                 validate_crcs: bool = True, stream: IO[bytes] | None = None, **_options: Any) -> None:
+        super().__init__(str(path), mapping, window)
+        self.path = Path(path)
+        self.validate_crcs = validate_crcs
+        self._stream = stream
+        self.bytes_read = 0
+        self._summary: Summary | None = None
+        self._summary_problem = ""
+        self._summary_damaged = False
+        self._metadata: dict[str, dict[str, str]] | None = None
+        self._message_classes: dict[int, Any] = {}
+        self._targets: dict[tuple[int, str], Target] = {}
+        self._audio_sequence: dict[int, int] = {}
+        if stream is None:
+            self._check_file()
+            with open(self.path, "rb") as f:
+                self._summary = self._read_summary(CountingReader(f))
+
+    # ----------------------------------------------------------------- opening
+    def _check_file(self) -> None:
+        try:
+            size = self.path.stat().st_size
+        except FileNotFoundError:
+            raise IngestError(f"{self.path}: no such file") from None
+        if size == 0:
+            raise EmptyFileError(f"{self.path}: empty file (0 bytes); expected an MCAP recording")
+        with open(self.path, "rb") as f:
+            head = f.read(MAGIC_SIZE)
+        if head != MCAP_MAGIC:
+            raise NotMcapError(f"{self.path}: not an MCAP file: starts with {head!r}, expected the MCAP magic "
+                               f"{MCAP_MAGIC!r} (byte 0)")
+
+    def _read_summary(self, f: CountingReader) -> Summary | None:
+        """The summary section, or None (with the reason kept) if the file has no usable one."""
+        try:
+            end = f.seek(0, io.SEEK_END)
+            if end < 2 * MAGIC_SIZE + FOOTER_SIZE:
+                self._summary_problem = f"file is only {end} bytes: no footer"
+                return None
+            f.seek(end - MAGIC_SIZE)
+            if f.read(MAGIC_SIZE) != MCAP_MAGIC:
+                self._summary_problem = "no MCAP magic at the end of the file (truncated or unfinished recording)"
+                self._summary_damaged = True
+                return None
+            f.seek(end - MAGIC_SIZE - FOOTER_SIZE)
+            footer = next(StreamReader(f, skip_magic=True).records)
+            if not isinstance(footer, Footer):
+                self._summary_problem = f"expected a footer at byte {end - MAGIC_SIZE - FOOTER_SIZE}"
+                return None
+            if footer.summary_start == 0:
+                self._summary_problem = "file has no summary section (unindexed)"
+                return None
+            f.seek(footer.summary_start)
+            summary = Summary()
+            for record in StreamReader(f, skip_magic=True).records:
+                if isinstance(record, Schema):
+                    summary.schemas[record.id] = record
+                elif isinstance(record, Channel):
+                    summary.channels[record.id] = record
+                elif isinstance(record, ChunkIndex):
+                    summary.chunk_indexes.append(record)
+                elif isinstance(record, Statistics):
+                    summary.statistics = record
+                elif isinstance(record, Footer):
+                    break
+                elif type(record).__name__ == "MetadataIndex":
+                    summary.metadata_indexes.append(record)  # type: ignore[arg-type]
+                elif type(record).__name__ == "AttachmentIndex":
+                    summary.attachment_indexes.append(record)  # type: ignore[arg-type]
+        except Exception as exc:  # damaged footer or summary: fall back to a sequential read
+            self._summary_problem = f"summary section unreadable ({type(exc).__name__}: {exc})"
+            self._summary_damaged = True
+            return None
+        if not summary.chunk_indexes:
+            self._summary_problem = "summary has no chunk index"
+            return None
+        return summary
+
+    # ------------------------------------------------------------ description
+    @property
+    def indexed(self) -> bool:
+        """Whether the chunk index is used (False: sequential read)."""
+        return self._summary is not None
+
+    @property
+    def channels(self) -> dict[str, ChannelInfo]:
+        if self._summary is None:
+            return {}
+        out: dict[str, ChannelInfo] = {}
+        counts = self._summary.statistics.channel_message_counts if self._summary.statistics else {}
+        for channel in self._summary.channels.values():
+            schema = self._summary.schemas.get(channel.schema_id)
+            info = self._channel_info(channel, schema, counts.get(channel.id, 0))
+            if info is not None:
+                out[info.name] = info
+        return out
+
+    def _channel_info(self, channel: Channel, schema: Schema | None, count: int) -> ChannelInfo | None:
+        kind = self._kind(channel, schema)
+        if kind is None:
+            return None
+        unit = channel.metadata.get("unit", "") if kind == "sample_block" else "counts"
+        target = self.mapping.for_topic(channel.topic, channel.metadata, unit, schema.name if schema else "")
+        if target is None:
+            return None
+        try:
+            rate = float(channel.metadata.get("sample_rate_hz", 0) or 0)
+        except ValueError:
+            rate = 0.0
+        return ChannelInfo(name=target.channel, unit=target.unit, sample_rate_hz=rate, role=target.role,
+                           wheel=target.wheel, source_name=channel.topic, kind=kind,
+                           description=channel.metadata.get("description", ""), message_count=count)
+
+    @staticmethod
+    def _kind(channel: Channel, schema: Schema | None) -> str | None:
+        if schema is None or channel.message_encoding != "protobuf" or schema.encoding != "protobuf":
+            return None
+        if schema.name == SCHEMA_NAME:
+            return "sample_block"
+        if schema.name == RAW_AUDIO_SCHEMA:
+            return "audio"
+        return None
+
+    def metadata(self) -> dict[str, dict[str, str]]:
+        """The file's metadata records by name (``squealguard.run``, ``squealguard.wheel.front``, …)."""
+        if self._metadata is None:
+            self._metadata = {}
+            for record in self._scan_records((Metadata,)):
+                assert isinstance(record, Metadata)
+                self._metadata[record.name] = dict(record.metadata)
+        return self._metadata
+
+    def attachment(self, name: str) -> bytes | None:
+        """The data of the first attachment called ``name`` (e.g. ``ground_truth.json``), None if absent."""
+        for record in self._scan_records((Attachment,)):
+            assert isinstance(record, Attachment)
+            if record.name == name:
+                return record.data
+        return None
+
+    def _scan_records(self, kinds: tuple[type, ...]) -> Iterator[Any]:
+        """Records of the given kinds, through the summary's indexes or a sequential scan."""
+        if self._stream is not None:
+            return
+        with open(self.path, "rb") as f:
+            reader = CountingReader(f)
+            summary = self._summary
+            if summary is not None:
+                indexes = []
+                if Metadata in kinds:
+                    indexes += summary.metadata_indexes
+                if Attachment in kinds:
+                    indexes += summary.attachment_indexes
+                for index in indexes:
+                    try:
+                        reader.seek(index.offset)
+                        record = next(StreamReader(reader, skip_magic=True).records)
+                    except Exception:
+                        continue
+                    if isinstance(record, kinds):
+                        yield record
+                return
+            try:
+                for record in StreamReader(reader, emit_chunks=True).records:
+                    if isinstance(record, kinds):
+                        yield record
+            except Exception:
+                return
+
+    # --------------------------------------------------------------- decoding
+    def _decoder(self, channel: Channel, schema: Schema | None, report: SourceReport
+                 ) -> Callable[[Msg], SampleBlock | None] | None:
+        """A function that turns a message of ``channel`` into a block (None: channel skipped)."""
+        kind = self._kind(channel, schema)
+        if kind is None:
+            what = f"schema {schema.name!r} ({schema.encoding})" if schema else "no schema"
+            report.note(f"{self.name}: topic {channel.topic} ({what}, encoding {channel.message_encoding}) is not "
+                        f"sampled data; skipped")
+            return None
+        assert schema is not None
+        try:
+            cls = self._message_classes.get(schema.id) or _message_class(schema)
+        except Exception as exc:
+            if kind == "sample_block":
+                report.warning("schema", f"{self.name}: schema {schema.name} (id {schema.id}) does not parse "
+                                         f"({exc}); using squealguard's own definition")
+                cls = SampleBlockMessage
+            else:
+                report.error("schema", f"{self.name}: schema {schema.name} (id {schema.id}) does not parse ({exc}); "
+                                       f"topic {channel.topic} skipped")
+                return None
+        self._message_classes[schema.id] = cls
+        if kind == "sample_block":
+            return self._block_decoder(channel, cls, report)
+        return lambda message: self._decode_audio(channel, cls, message, report)
+
+    def _target(self, channel: Channel, unit: str, schema_name: str, report: SourceReport) -> Target | None:
+        key = (channel.id, unit)
+        if key in self._targets:
+            return self._targets[key]
+        target = self.mapping.for_topic(channel.topic, channel.metadata, unit, schema_name)
+        if target is not None:
+            if target.note:
+                report.warning("calibration", f"{self.name}: {target.note}", target.channel)
+            stats = report.channel(target.channel)
+            stats.role, stats.wheel, stats.source_name = target.role, target.wheel, channel.topic
+        self._targets[key] = target  # type: ignore[assignment]
+        return target
+
+    def _block_decoder(self, channel: Channel, cls: Any, report: SourceReport
+                       ) -> Callable[[Msg], SampleBlock | None]:
+        """Decoder of ``squealguard.SampleBlock`` messages (the hot path: keep it lean)."""
+        default_unit = channel.metadata.get("unit", "")
+        encodings = ENCODINGS
+        source = self.name
+        trusted = SampleBlock.trusted
+        multiply = np.multiply
+        frombuffer = np.frombuffer
+        float64 = np.float64
+        int16 = ENCODINGS[1]
+        maximum, minimum = np.maximum.reduce, np.minimum.reduce
+        cache: dict[str, Target | None] = {}
+
+        def decode(message: Msg) -> SampleBlock | None:
+            block = cls.FromString(message[3])
+            dtype = encodings.get(block.encoding)
+            data = block.data
+            if dtype is None:
+                raise ValueError(f"unknown encoding {block.encoding} (known: {', '.join(ENCODING_NAMES.values())})")
+            if len(data) % dtype.itemsize:
+                raise ValueError(f"{len(data)} data bytes are not a whole number of "
+                                 f"{ENCODING_NAMES[block.encoding]} samples")
+            raw = frombuffer(data, dtype)
+            count = block.sample_count
+            if count and raw.shape[0] != count:
+                raise ValueError(f"sample_count says {count}, data holds {raw.shape[0]} samples")
+            rate = block.sample_rate_hz
+            if not rate > 0:
+                raise ValueError(f"sample rate {rate} Hz")
+            unit = block.unit or default_unit
+            target = cache.get(unit, False)
+            if target is False:
+                target = cache[unit] = self._target(channel, unit, SCHEMA_NAME, report)
+            if target is None:
+                return None
+            scale = block.scale or 1.0
+            offset = block.offset
+            gain, bias = target.gain * scale, target.gain * offset + target.bias
+            if gain == 1.0 and bias == 0.0 and dtype == float64:
+                samples = raw
+            else:
+                samples = multiply(raw, gain, dtype=float64)
+                if bias:
+                    samples += bias
+            degraded = ()
+            if dtype is int16 and raw.shape[0] and (maximum(raw) == 32767 or minimum(raw) == -32768):
+                degraded = CLIPPED  # a saturated INT16 reading (docs/recording-format.md)
+            return trusted(target.channel, target.unit, block.t0_ns, rate, samples, block.sequence, source, degraded)
+
+        return decode
+
+    def _decode_audio(self, channel: Channel, cls: Any, message: Msg, report: SourceReport) -> SampleBlock | None:
+        audio = cls.FromString(message[3])
+        if audio.format != "pcm-s16":
+            raise ValueError(f"audio format {audio.format!r} not supported (expected 'pcm-s16')")
+        n_channels = max(int(audio.number_of_channels), 1)
+        if not audio.sample_rate > 0:
+            raise ValueError(f"sample rate {audio.sample_rate} Hz")
+        if len(audio.data) % (2 * n_channels):
+            raise ValueError(f"{len(audio.data)} bytes are not whole frames of {n_channels} int16 channels")
+        target = self._target(channel, "counts", RAW_AUDIO_SCHEMA, report)
+        if target is None:
+            return None
+        which = target.rule.audio_channel if target.rule is not None else 0
+        if which >= n_channels:
+            raise ValueError(f"mapping asks for audio channel {which}, the message has {n_channels}")
+        raw = np.frombuffer(audio.data, "<i2").reshape(-1, n_channels)[:, which]
+        if audio.HasField("timestamp"):
+            t0_ns = audio.timestamp.seconds * NS_PER_S + audio.timestamp.nanos
+        else:
+            t0_ns = message[0]
+        sequence = message[2] or self._audio_sequence.get(channel.id, 0)
+        self._audio_sequence[channel.id] = sequence + 1
+        return SampleBlock(target.channel, target.unit, t0_ns, float(audio.sample_rate), target.apply(raw),
+                           sequence, self.name)
+
+    # -------------------------------------------------------------- iteration
+    def _items(self, report: SourceReport) -> Iterator[StreamItem]:
+        self._targets.clear()
+        self._audio_sequence.clear()
+        checker = StreamChecker(report, self.name)
+        if self._stream is not None:
+            reader = CountingReader(self._stream)
+            if reader.seekable():
+                self._summary = self._read_summary(reader)
+                reader.seek(0)
+            yield from self._iter_file(reader, report, checker)
+            self.bytes_read = reader.bytes_read
+            return
+        with open(self.path, "rb") as f:
+            reader = CountingReader(f)
+            yield from self._iter_file(reader, report, checker)
+            self.bytes_read = reader.bytes_read
+
+    def _iter_file(self, reader: CountingReader, report: SourceReport, checker: StreamChecker) -> Iterator[StreamItem]:
+        if self._summary is not None:
+            report.note(f"{self.name}: read through the chunk index ({len(self._summary.chunk_indexes)} chunks)")
+            items = self._iter_indexed(reader, self._summary, report, checker)
+        else:
+            if self._summary_damaged:
+                report.warning("no-summary", f"{self.name}: {self._summary_problem}; reading sequentially")
+            elif self._summary_problem:
+                report.note(f"{self.name}: {self._summary_problem}; read sequentially")
+            items = self._iter_sequential(reader, report, checker)
+        yield from items
+        yield from checker.finish()
+
+    def _deliver(self, messages: list[Msg], where: str, channels: dict[int, Channel],
+                 schemas: dict[int, Schema], decoders: dict[int, Any], window: TimeWindow,
+                 report: SourceReport, checker: StreamChecker) -> Iterator[StreamItem]:
+        """Blocks of ``messages`` (one chunk, in log-time order) that the window keeps."""
+        start, end = window.start_ns, window.end_ns
+        check = checker.block
+        tag = f" ({where})"
+        for message in messages:
+            decode = decoders.get(message[1], _UNKNOWN)
+            if decode is _UNKNOWN:
+                channel = channels.get(message[1])
+                if channel is None:
+                    report.error("bad-message", f"{self.name}: {where}: message for channel id {message[1]} "
+                                                f"whose Channel record was not read (damaged?); skipped")
+                    continue
+                decode = decoders[message[1]] = self._decoder(channel, schemas.get(channel.schema_id),
+                                                                      report)
+            if decode is None:
+                continue
+            try:
+                block = decode(message)
+            except Exception as exc:  # a damaged message: skip it, the checker marks the gap
+                topic = channels[message[1]].topic
+                report.error("bad-message", f"{self.name}: {where}: message {message[2]} of {topic} at "
+                                            f"{format_time_ns(message[0])}: {exc}; skipped", topic)
+                continue
+            if block is None:
+                continue
+            t0 = block.t0_ns
+            if (start is not None and t0 < start) or (end is not None and t0 >= end):
+                continue
+            yield from check(block, tag)
+
+    def _window(self, first_ns: int | None) -> TimeWindow:
+        window = self.window.resolve(first_ns)
+        self.report.window_ns = (window.start_ns, window.end_ns)
+        return window
+
+    def _iter_indexed(self, reader: CountingReader, summary: Summary, report: SourceReport,
+                      checker: StreamChecker) -> Iterator[StreamItem]:
+        first = summary.statistics.message_start_time if summary.statistics else \
+            min(c.message_start_time for c in summary.chunk_indexes)
+        window = self._window(first)
+        chunks = sorted(enumerate(summary.chunk_indexes), key=lambda e: (e[1].message_start_time,
+                                                                          e[1].chunk_start_offset))
+        chunks = [(number, index) for number, index in chunks
+                  if (window.start_ns is None or index.message_end_time >= window.start_ns)
+                  and (window.end_ns is None or index.message_start_time < window.end_ns)]
+        decoders: dict[int, Any] = {}
+        heap: list[tuple[int, int, Msg, str]] = []
+        order = 0
+        position = 0
+        channels, schemas = summary.channels, summary.schemas
+
+        def load(number: int, index: ChunkIndex) -> tuple[list[Msg], str]:
+            return (self._read_chunk(reader, number, index, summary, report, checker),
+                    f"chunk {number} at byte {index.chunk_start_offset}")
+
+        while position < len(chunks) or heap:
+            if not heap:
+                number, index = chunks[position]
+                position += 1
+                messages, where = load(number, index)
+                if not messages:
+                    continue
+                if position >= len(chunks) or chunks[position][1].message_start_time >= messages[-1][0]:
+                    # the next chunk starts after this one: no merge needed (the usual case)
+                    yield from self._deliver(messages, where, channels, schemas, decoders, window, report, checker)
+                    continue
+                for message in messages:
+                    heapq.heappush(heap, (message[0], order, message, where))
+                    order += 1
+                continue
+            while position < len(chunks) and chunks[position][1].message_start_time <= heap[0][0]:
+                number, index = chunks[position]
+                position += 1
+                messages, where = load(number, index)
+                for message in messages:
+                    heapq.heappush(heap, (message[0], order, message, where))
+                    order += 1
+            _, _, message, where = heapq.heappop(heap)
+            yield from self._deliver([message], where, channels, schemas, decoders, window, report, checker)
+
+    def _read_chunk(self, reader: CountingReader, number: int, index: ChunkIndex, summary: Summary,
+                    report: SourceReport, checker: StreamChecker) -> list[Msg]:
+        """Messages of one chunk in log-time order; [] (with an issue and gaps) if it is damaged."""
+        try:
+            reader.seek(index.chunk_start_offset)
+            stream = ReadDataStream(reader)  # type: ignore[arg-type]
+            opcode = stream.read1()
+            length = stream.read8()
+            if opcode != Opcode.CHUNK:
+                raise ValueError(f"expected a chunk record (opcode 0x{Opcode.CHUNK:02x}), found opcode 0x{opcode:02x}")
+            if length != index.chunk_length - 9:
+                raise ValueError(f"chunk record is {length} bytes, the index says {index.chunk_length - 9}")
+            chunk = Chunk.read(stream)
+            if len(chunk.data) != index.compressed_size:
+                raise ValueError(f"{len(chunk.data)} bytes of chunk data, expected {index.compressed_size} "
+                                 f"(file truncated?)")
+            records = chunk_records(chunk, validate_crc=self.validate_crcs)
+        except Exception as exc:  # damaged bytes raise all kinds of errors; the chunk is skipped
+            reason = f"corrupt chunk {number} at byte {index.chunk_start_offset}"
+            report.error("corrupt-chunk",
+                         f"{self.name}: chunk {number} at byte offset {index.chunk_start_offset} "
+                         f"({index.chunk_length} bytes, messages {format_time_ns(index.message_start_time)} .. "
+                         f"{format_time_ns(index.message_end_time)}) cannot be read: {type(exc).__name__}: {exc}; "
+                         f"chunk skipped, later chunks are read")
+            channel_ids = list(index.message_index_offsets) or list(summary.channels)
+            for channel_id in channel_ids:
+                channel = summary.channels.get(channel_id)
+                if channel is None:
+                    continue
+                info = self._channel_info(channel, summary.schemas.get(channel.schema_id), 0)
+                if info is not None:
+                    checker.mark_damage(info.name, reason, index.message_end_time)
+            return []
+        messages = [r for r in records if type(r) is tuple]
+        messages.sort(key=itemgetter(0))
+        return messages
+
+    def _iter_sequential(self, reader: CountingReader, report: SourceReport,
+                         checker: StreamChecker) -> Iterator[StreamItem]:
+        schemas: dict[int, Schema] = {}
+        channels: dict[int, Channel] = {}
+        decoders: dict[int, Any] = {}
+        window: TimeWindow | None = None if self.window.relative else self._window(None)
+        if not self.window.is_open:
+            report.note(f"{self.name}: no chunk index: the time window is found by reading sequentially")
+        records = StreamReader(reader, emit_chunks=True).records  # type: ignore[arg-type]
+        number = 0
+        last_time: int | None = None
+        while True:
+            start = reader.tell()
+            try:
+                record = next(records)
+            except StopIteration:
+                break
+            except EndOfFile:
+                end = reader.tell()
+                lost_until = self._truncated_chunk_end(reader, start)
+                lost = f" (a chunk with messages up to {format_time_ns(lost_until)})" if lost_until else ""
+                report.error("truncated", f"{self.name}: file ends at byte {end} inside the record that starts at "
+                                          f"byte {start}{lost} (truncated; no footer); what was read before is "
+                                          f"delivered")
+                for channel in channels.values():
+                    info = self._channel_info(channel, schemas.get(channel.schema_id), 0)
+                    if info is not None:
+                        checker.mark_damage(info.name, f"file truncated at byte {end}",
+                                            lost_until or last_time or 0)
+                break
+            except Exception as exc:
+                report.error("corrupt-record", f"{self.name}: cannot read the record at byte offset {start}: "
+                                               f"{type(exc).__name__}: {exc}; reading stops here, what was read "
+                                               f"before is delivered")
+                break
+            if isinstance(record, Schema):
+                schemas[record.id] = record
+            elif isinstance(record, Channel):
+                channels[record.id] = record
+            elif isinstance(record, Chunk):
+                where = f"chunk {number} at byte {start}"
+                try:
+                    inner = chunk_records(record, validate_crc=self.validate_crcs)
+                except Exception as exc:
+                    report.error("corrupt-chunk",
+                                 f"{self.name}: chunk {number} at byte offset {start} (messages "
+                                 f"{format_time_ns(record.message_start_time)} .. "
+                                 f"{format_time_ns(record.message_end_time)}) cannot be read: "
+                                 f"{type(exc).__name__}: {exc}; chunk skipped")
+                    for channel in channels.values():
+                        info = self._channel_info(channel, schemas.get(channel.schema_id), 0)
+                        if info is not None:
+                            checker.mark_damage(info.name, f"corrupt chunk {number} at byte {start}",
+                                                record.message_end_time)
+                    number += 1
+                    continue
+                number += 1
+                messages = []
+                for item in inner:
+                    if isinstance(item, Schema):
+                        schemas[item.id] = item
+                    elif isinstance(item, Channel):
+                        channels[item.id] = item
+                    elif type(item) is tuple:
+                        messages.append(item)
+                messages.sort(key=itemgetter(0))
+                if messages:
+                    if window is None:
+                        window = self._window(messages[0][0])
+                    last_time = messages[-1][0]
+                    yield from self._deliver(messages, where, channels, schemas, decoders, window, report, checker)
+            elif isinstance(record, Message):
+                if window is None:
+                    window = self._window(record.log_time)
+                last_time = record.log_time
+                message = (record.log_time, record.channel_id, record.sequence, record.data)
+                yield from self._deliver([message], f"message at byte {start}", channels, schemas, decoders,
+                                         window, report, checker)
+            elif isinstance(record, DataEnd | Footer):
+                continue
+
+    @staticmethod
+    def _truncated_chunk_end(reader: CountingReader, start: int) -> int | None:
+        """``message_end_time`` of a chunk cut short at ``start`` (None if not a chunk or unreadable)."""
+        if not reader.seekable():
+            return None
+        try:
+            reader.seek(start)
+            head = reader.read(9 + 16)
+            if len(head) < 25 or head[0] != Opcode.CHUNK:
+                return None
+            return int.from_bytes(head[17:25], "little")
+        except OSError:
+            return None
+
+
+def open_mcap(path: str | Path, **options: Any) -> McapSource:
+    """Opener registered as format ``mcap``."""
+    options.pop("dbc", None)
+    return McapSource(path, **options)
+
+
+__all__ = ["MCAP_MAGIC", "CountingReader", "McapSource", "open_mcap"]
