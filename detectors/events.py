@@ -75,7 +75,8 @@ class Event:
     @property
     def event_id(self) -> str:
         """Stable identifier: the same event found again (replay) gets the same id."""
-        key = f"{self.kind}|{self.wheel}|{self.channel}|{self.start_ns}|{self.data.get('index', '')}"
+        first_seen = self.data.get("detected_ns") or self.start_ns  # survives a refined onset
+        key = f"{self.kind}|{self.wheel}|{self.channel}|{first_seen}|{self.data.get('index', '')}"
         return hashlib.sha1(key.encode()).hexdigest()[:16]
 
     def with_data(self, step: str | None = None, **values: Any) -> Event:

@@ -12,8 +12,9 @@ peak above the off-threshold (hysteresis).
 
 Frames are anchored to the sample index since the start of a continuous
 segment, so the result is the same whether the samples arrive as one block or
-many. A gap (or NaN samples, or a change of sample rate) ends open events and
-restarts the analysis after it; it is never bridged.
+many. Contiguity is the absence of a ``Gap`` (as the sources guarantee): a gap
+(or NaN samples, or a change of sample rate) ends open events and restarts the
+analysis after it; it is never bridged.
 """
 
 from __future__ import annotations
@@ -152,7 +153,6 @@ class SquealDetector:
         self._segment_t0_ns = 0
         self._consumed = 0  # samples of the segment already dropped from the buffer
         self._next_frame = 0  # sample index (in the segment) of the next frame start
-        self._expected_ns: int | None = None
         self._tracks: list[_Track] = []
         self._track_count = 0
         self._clipped: list[tuple[int, int]] = []  # saturated sample intervals (segment indices)
@@ -173,9 +173,10 @@ class SquealDetector:
                 events += self._restart("rate_change")
             self.config.check(item.sample_rate_hz, self.channel)
             self._setup(item.sample_rate_hz)
-        elif self._expected_ns is not None and abs(item.t0_ns - self._expected_ns) > NS_PER_S / self._rate:
-            events += self._restart("gap")
         self.unit = item.unit
+        if "clipped" in item.degraded:
+            offset = self._consumed + self._buffer.size
+            self._clipped.append((offset, offset + item.n_samples))
         samples = np.asarray(item.samples, dtype=float)
         bad = ~np.isfinite(samples)
         if bad.any():
@@ -185,7 +186,6 @@ class SquealDetector:
             if not self._buffer.size and self._consumed == 0 and self._next_frame == 0:
                 self._segment_t0_ns = item.t0_ns
             events += self._append(samples)
-        self._expected_ns = item.end_ns
         return events
 
     def _feed_with_nans(self, item: SampleBlock, samples: np.ndarray, bad: np.ndarray) -> list[Event]:
@@ -228,7 +228,6 @@ class SquealDetector:
         self._buffer = np.empty(0)
         self._consumed = 0
         self._next_frame = 0
-        self._expected_ns = None
         self._clipped = []
         return events
 

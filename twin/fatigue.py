@@ -155,3 +155,33 @@ def damage_from_stress(stress_pa: ArrayLike, curve: SNCurve, preload_pa: float) 
         return 0.0, counted
     damage = curve.damage(counted.ranges_pa / 2.0, counted.means_pa + preload_pa, counted.counts)
     return damage, counted
+
+
+#: Risk levels of a wheel and their thresholds (documented in docs/fatigue.md).
+RISK_THRESHOLDS: tuple[tuple[str, float, float], ...] = (
+    # level, cumulative Miner damage at or above, or remaining life at the current squeal below (hours)
+    ("critical", 1.0, 0.0),
+    ("high", 0.3, 1.0),
+    ("elevated", 0.05, 10.0),
+)
+
+
+def risk_level(total_damage: float, remaining_life_h: float | None) -> str:
+    """``critical``, ``high``, ``elevated`` or ``low`` from the cumulative damage and the remaining life.
+
+    Remaining life is the squeal time, at the damage rate of the latest event, until Miner's sum reaches 1.
+    """
+    for level, damage_at_least, life_below_h in RISK_THRESHOLDS:
+        if total_damage >= damage_at_least:
+            return level
+        if remaining_life_h is not None and remaining_life_h < life_below_h:
+            return level
+    return "low"
+
+
+def remaining_life_h(total_damage: float, damage: float, duration_s: float) -> float | None:
+    """Hours of squeal like this one until the wheel's Miner sum reaches 1 (None: no damage rate)."""
+    if damage <= 0 or duration_s <= 0:
+        return None
+    rate_per_h = damage / duration_s * 3600.0
+    return max(0.0, 1.0 - total_damage) / rate_per_h

@@ -36,6 +36,25 @@ class TwistHistory:
         return float(np.quantile(self.envelope_rad, quantile))
 
 
+def _band_analytic(signal: NDArray, sample_rate_hz: float, band_hz: tuple[float, float], taper_relative: float,
+                   integrate_radius_m: float | None) -> NDArray:
+    """Analytic signal of ``signal`` in a band (raised-cosine edges), optionally divided by −r(2πf)²."""
+    low, high = band_hz
+    if not 0 < low < high < sample_rate_hz / 2:
+        raise ValueError(f"band {low:g}–{high:g} Hz must lie inside (0, {sample_rate_hz / 2:g}) Hz")
+    n = signal.size
+    spectrum = np.fft.fft(signal - signal.mean())
+    freqs = np.fft.fftfreq(n, 1.0 / sample_rate_hz)
+    f = np.abs(freqs)
+    taper = max(taper_relative * (high - low), 2 * sample_rate_hz / n)
+    weight = np.clip((f - (low - taper)) / taper, 0, 1) * np.clip(((high + taper) - f) / taper, 0, 1)
+    weight = 0.5 - 0.5 * np.cos(np.pi * weight)
+    if integrate_radius_m is not None:
+        with np.errstate(divide="ignore", invalid="ignore"):
+            weight = np.where(f > 0, -weight / (integrate_radius_m * (2 * np.pi * f) ** 2), 0.0)
+    return np.fft.ifft(np.where(freqs > 0, 2.0, 0.0) * weight * spectrum)
+
+
 def band_twist(acceleration: ArrayLike, sample_rate_hz: float, radius_m: float,
                band_hz: tuple[float, float], taper_relative: float = 0.1, t0_s: float = 0.0) -> TwistHistory:
     """Twist history in ``band_hz`` from hub tangential acceleration (m/s²).
@@ -47,25 +66,21 @@ def band_twist(acceleration: ArrayLike, sample_rate_hz: float, radius_m: float,
     """
     if not radius_m > 0:
         raise ValueError(f"hub accelerometer radius must be > 0 m, got {radius_m!r}")
-    low, high = band_hz
-    if not 0 < low < high < sample_rate_hz / 2:
-        raise ValueError(f"twist band {low:g}–{high:g} Hz must lie inside (0, {sample_rate_hz / 2:g}) Hz")
     a = np.asarray(acceleration, dtype=float)
-    n = a.size
-    if n < 4:
+    if a.size < 4:
         empty = np.empty(0)
         return TwistHistory(t0_s, sample_rate_hz, empty, empty)
-    spectrum = np.fft.fft(a - a.mean())
-    freqs = np.fft.fftfreq(n, 1.0 / sample_rate_hz)
-    f = np.abs(freqs)
-    taper = max(taper_relative * (high - low), 2 * sample_rate_hz / n)
-    weight = np.clip((f - (low - taper)) / taper, 0, 1) * np.clip(((high + taper) - f) / taper, 0, 1)
-    weight = 0.5 - 0.5 * np.cos(np.pi * weight)  # raised-cosine edges
-    with np.errstate(divide="ignore", invalid="ignore"):
-        gain = np.where(f > 0, -weight / (radius_m * (2 * np.pi * f) ** 2), 0.0)
-    analytic = np.where(freqs > 0, 2.0, 0.0) * gain * spectrum
-    q = np.fft.ifft(analytic)
+    q = _band_analytic(a, sample_rate_hz, band_hz, taper_relative, radius_m)
     return TwistHistory(t0_s, sample_rate_hz, q.real, np.abs(q))
+
+
+def band_envelope(signal: ArrayLike, sample_rate_hz: float, band_hz: tuple[float, float],
+                  taper_relative: float = 0.1) -> NDArray:
+    """Envelope (amplitude) of a signal's content in ``band_hz``."""
+    x = np.asarray(signal, dtype=float)
+    if x.size < 4:
+        return np.empty(0)
+    return np.abs(_band_analytic(x, sample_rate_hz, band_hz, taper_relative, None))
 
 
 def predicted_twist_amplitude(sensor_acceleration_amplitude: float, frequency_hz: float,
