@@ -52,6 +52,7 @@ from monitor.simulate.plan import (
 )
 from monitor.simulate.scenario import Scenario
 from twin import ParameterError
+from twin.resonance import assess_resonance
 
 NS_PER_S = 1_000_000_000
 #: Length of one synthesis chunk.
@@ -179,6 +180,13 @@ class Drive:
         self._reset_truth()
 
     # ------------------------------------------------------------ validation
+
+    def _resonant(self, squeal_frequency_hz: float) -> bool:
+        """The truth's resonance flag: the project's one definition (twin.resonance) unless overridden."""
+        margin = self.scenario.squeal.resonance_margin
+        if margin is not None:
+            return bool(abs(squeal_frequency_hz - self.f_h) / self.f_h <= margin)
+        return assess_resonance(squeal_frequency_hz, self.f_h, self.hub_mode.damping_ratio).resonant
     def _highest_frequency(self) -> tuple[float, str]:
         """Highest frequency the drive contains, and what it is."""
         candidates: list[tuple[float, str]] = [(self.f_h, "hub–rim mode")]
@@ -457,7 +465,7 @@ class Drive:
             "hub_accel_amplitude_m_s2": event.hub_accel_peak_m_s2,
             "cycles": event.cycles,
             "damage": event.damage,
-            "resonant": bool(abs(margin) <= self.scenario.squeal.resonance_margin),
+            "resonant": self._resonant(f_peak),
             "resonance_margin": margin,
             "min_abs_resonance_margin": float(np.abs(margins).min()),
             "hub_frequency_hz": self.f_h,
@@ -560,7 +568,9 @@ class Drive:
                 "twist_amplitude_rad": "peak amplitude of the squeal-driven hub–rim twist during the event",
                 "damage": "Miner sum over cycles counted from the envelope of the true total twist "
                           "(Goodman with the spoke preload as mean stress, S–N curve sn_curve)",
-                "resonant": "|f_S - f_H| / f_H <= scenario.squeal.resonance_margin at the time of peak twist",
+                "resonant": "twin.resonance.assess_resonance at the time of peak twist: |f_S - f_H| within "
+                            "RESONANCE_MAX_BANDWIDTHS half-power bandwidths 2 zeta_H f_H (or, if the scenario "
+                            "sets squeal.resonance_margin, |f_S - f_H| / f_H <= that margin)",
             },
             "run": {
                 "run_id": self.run_id, "scenario": sc.name, "seed": sc.seed, "simulator": SIMULATOR,

@@ -95,14 +95,16 @@ class SquealSettings:
     release_decay_rate_per_s
         Decay rate of the envelope once the brake is released or not sliding.
     resonance_margin
-        |f_S − f_H| / f_H at or below which the truth flags an event resonant.
+        If set, |f_S − f_H| / f_H at or below which the truth flags an event resonant;
+        default (None): the project's definition in ``twin.resonance`` (within two
+        half-power bandwidths of the hub–rim mode), the same the resonance detector uses.
     """
 
     limit_cycle_um: float = 150.0
     seed_fraction: float = 1e-3
     onset_growth_rate_per_s: float = 40.0
     release_decay_rate_per_s: float = 80.0
-    resonance_margin: float = 0.03
+    resonance_margin: float | None = None
 
 
 @dataclass(frozen=True)
