@@ -48,6 +48,10 @@ class HubModeConfig:
         Fall of f_n below the baseline that counts as drift.
     baseline_estimates
         Number of first estimates whose median is the baseline.
+    min_peak_prominence_db
+        The mode's peak must stand this far above the median of the search band, and
+        the fit must land on it (within the band, plausible damping, small error);
+        otherwise the stretch gives no estimate rather than a wrong one.
     """
 
     search_band_hz: tuple[float, float] = (200.0, 8000.0)
@@ -59,6 +63,7 @@ class HubModeConfig:
     fit_half_width_relative: float = 0.25
     drift_threshold_relative: float = 0.02
     baseline_estimates: int = 2
+    min_peak_prominence_db: float = 10.0
 
 
 @dataclass(frozen=True)
@@ -220,13 +225,24 @@ class HubModeIdentifier:
         band = (self._freqs >= low) & (self._freqs <= high)
         if band.sum() < 8:
             return None
-        # the mode is the peak that stands highest over the spectrum's trend (f⁴ rise of acceleration)
         index = np.flatnonzero(band)[np.argmax(psd[band])]
-        fit = fit_single_mode(self._freqs, psd, float(self._freqs[index]), self.config.fit_half_width_relative)
+        peak_hz = float(self._freqs[index])
+        prominence_db = 10 * np.log10(psd[index] / np.median(psd[band]))
+        if prominence_db < self.config.min_peak_prominence_db or index in (np.flatnonzero(band)[[0, -1]]):
+            log.info("%s: no hub-mode peak in %.0f–%.0f Hz (highest %.1f dB over the band's median at %.0f Hz)",
+                     self.channel, low, high, prominence_db, peak_hz)
+            return None
+        fit = fit_single_mode(self._freqs, psd, peak_hz, self.config.fit_half_width_relative)
         if fit is None:
             log.info("%s: hub-mode fit failed", self.channel)
             return None
         (fn, zeta, _c, _b), (fn_std, zeta_std, _, _) = fit
+        plausible = (low <= fn <= high and abs(fn - peak_hz) <= 3 * (self._freqs[1] - self._freqs[0]) + 2 * zeta * fn
+                     and 5e-4 < zeta < 0.1 and fn_std < 0.02 * fn)
+        if not plausible:
+            log.info("%s: hub-mode fit rejected (f_n %.1f Hz ± %.1f, ζ %.4f; peak at %.1f Hz)", self.channel, fn,
+                     fn_std, zeta, peak_hz)
+            return None
         return HubModeEstimate(float(fn), float(fn_std), float(zeta), float(zeta_std),
                                int(self._quiet_start_ns or 0), int(self._quiet_end_ns), self._segments)
 

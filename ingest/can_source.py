@@ -20,14 +20,14 @@ reads it); when that date is not understood they fall back to relative time.
 from __future__ import annotations
 
 import gzip
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from pathlib import Path
 from typing import IO, Any
 
 import can
 from can.io.player import MESSAGE_READERS
 
-from ingest.blocks import NS_PER_S, StreamItem
+from ingest.blocks import NS_PER_S, SampleBlock, StreamItem
 from ingest.can_decode import (
     DEFAULT_DBC,
     SIGNAL_SLOT_NS,
@@ -54,7 +54,7 @@ TEXT_SUFFIXES = (".asc", ".log", ".csv", ".trc")
 HEADER_LINES_KEPT = 200
 #: Malformed lines after which reading a text log stops.
 MAX_MALFORMED_LINES = 1000
-BATCH_FRAMES = 16384
+BATCH_FRAMES = 4096
 
 
 def can_log_suffixes() -> tuple[str, ...]:
@@ -304,12 +304,12 @@ class CanLogSource(Source):
                 break
             builder.add(message, position)
             if len(builder) >= self.batch_frames:
-                yield from decoder.feed(builder.build())
+                yield from in_time_order(decoder.feed(builder.build()))
         if decoder is None:
             decoder = self._decoder(report, window or TimeWindow())
         if len(builder):
-            yield from decoder.feed(builder.build())
-        yield from decoder.finish()
+            yield from in_time_order(decoder.feed(builder.build()))
+        yield from in_time_order(decoder.finish())
 
     def _margin_ns(self) -> int:
         """Frames read beyond the window so that blocks at its edges are complete."""
@@ -322,6 +322,18 @@ class CanLogSource(Source):
             if layout is not None:
                 longest = max(longest, round(self.block_samples / layout.sample_rate_hz * NS_PER_S))
         return 2 * longest + NS_PER_S // 10
+
+
+def in_time_order(items: Iterable[StreamItem]) -> list[StreamItem]:
+    """A batch's items interleaved by time across channels (each channel keeps its order).
+
+    The decoder delivers a batch channel by channel; downstream stages that combine
+    channels (brake context, twist from two accelerometers) need them side by side.
+    """
+    def start(item: StreamItem) -> int:
+        return item.t0_ns if isinstance(item, SampleBlock) else item.start_ns
+
+    return sorted(items, key=start)  # stable: equal times keep the decoder's order
 
 
 def open_can_log(path: str | Path, **options: Any) -> CanLogSource:

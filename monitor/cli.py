@@ -17,7 +17,13 @@ from monitor import __version__
 from monitor.errors import SquealguardError
 from twin import ParameterError
 
-COMMAND_MODULES: tuple[str, ...] = ("monitor.commands.twin", "monitor.commands.inspect", "monitor.commands.simulate")
+COMMAND_MODULES: tuple[str, ...] = (
+    "monitor.commands.replay",
+    "monitor.commands.live",
+    "monitor.commands.simulate",
+    "monitor.commands.inspect",
+    "monitor.commands.twin",
+)
 
 DESCRIPTION = """\
 squealguard watches brake squeal on wheels with a soft hub–rim connection
@@ -27,6 +33,13 @@ with a linear twin of brake and wheel."""
 
 EPILOG = """\
 examples:
+  squealguard replay                       replay the shipped demo drive (bicycle wheel)
+  squealguard replay drive.mcap --rerun save drive.rrd
+  squealguard monitor --interface socketcan --channel can0 --dbc bus.dbc
+  squealguard events                       what the event store holds
+  squealguard wheel show front             a wheel's life: cumulative spoke damage
+  squealguard simulate --scenario demo --out drive.mcap
+  squealguard inspect drive.blf            channels, gaps, lost frames
   squealguard twin                         summary of the bicycle preset
   squealguard twin --preset car --json     the same as one JSON object
   squealguard twin map --x omega_r:5:80:100 --y mu:0.1:0.8:100 --png map.png

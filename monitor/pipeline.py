@@ -222,7 +222,7 @@ class Pipeline:
             roles.setdefault(wheel, set()).add(role)
         self.monitors: dict[str, WheelMonitor] = {}
         for wheel, config in wheels.items():
-            prior = store.wheel_damage(config.wheel_id) if store is not None else 0.0
+            prior = store.wheel_damage(config.wheel_id, recording_id) if store is not None else 0.0
             self.monitors[wheel] = WheelMonitor(config, roles.get(wheel, set()), prior)
         self._lock = threading.Lock()
         self._state: dict[str, Any] = {}

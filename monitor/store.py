@@ -233,10 +233,11 @@ class EventStore:
             out.append(event)
         return out
 
-    def wheel_damage(self, wheel_id: str) -> float:
-        """Cumulative Miner damage of a wheel over every stored closed event."""
-        value = self._db.execute("SELECT COALESCE(SUM(damage), 0) FROM events WHERE wheel_id = ?",
-                                 (wheel_id,)).fetchone()[0]
+    def wheel_damage(self, wheel_id: str, excluding_recording: str | None = None) -> float:
+        """Cumulative Miner damage of a wheel over every stored closed event (optionally but one recording's)."""
+        value = self._db.execute(
+            "SELECT COALESCE(SUM(damage), 0) FROM events WHERE wheel_id = ? AND recording_id IS NOT ?",
+            (wheel_id, excluding_recording)).fetchone()[0]
         return float(value)
 
     def wheels(self) -> list[tuple[str, float, int]]:
