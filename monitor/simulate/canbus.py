@@ -17,6 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.signal import firwin
 
+from ingest.can_decode import crc16_ccitt_false_rows
 from monitor.errors import InputError
 
 if TYPE_CHECKING:
@@ -33,31 +34,10 @@ def default_dbc_path() -> Path:
 
 
 # ------------------------------------------------------------------ CRC-16
-def _crc16_table() -> NDArray:
-    table = np.zeros(256, dtype=np.uint16)
-    for byte in range(256):
-        crc = byte << 8
-        for _ in range(8):
-            crc = ((crc << 1) ^ 0x1021) if crc & 0x8000 else (crc << 1)
-        table[byte] = crc & 0xFFFF
-    return table
-
-
-_CRC16_TABLE = _crc16_table()
-
-
 def crc16_ccitt_false(data: NDArray) -> NDArray:
-    """CRC-16/CCITT-FALSE (poly 0x1021, init 0xFFFF, no reflection, no xor-out) of each row.
-
-    ``data`` is a (frames, bytes) uint8 array; the loop runs over byte
-    positions, vectorised over frames.
-    """
-    data = np.asarray(data, dtype=np.uint8)
-    crc = np.full(data.shape[0], 0xFFFF, dtype=np.uint16)
-    for j in range(data.shape[1]):
-        index = ((crc >> 8) ^ data[:, j]) & 0xFF
-        crc = ((crc << 8) & 0xFFFF) ^ _CRC16_TABLE[index]
-    return crc.astype(np.uint16)
+    """CRC-16/CCITT-FALSE of each row of a (frames, bytes) uint8 array: the reader's own function,
+    so that writer and reader cannot disagree."""
+    return crc16_ccitt_false_rows(np.asarray(data, dtype=np.uint8))
 
 
 # ------------------------------------------------------------------ layout
