@@ -87,9 +87,13 @@ class BrakeContext:
 
     def values(self, role: str, start_ns: int, end_ns: int) -> np.ndarray:
         """Samples of ``role`` with times in [start_ns, end_ns]."""
-        parts = [v[(t >= start_ns) & (t <= end_ns)] for t, v in self._history[role]
-                 if t[-1] >= start_ns and t[0] <= end_ns]
-        return np.concatenate(parts) if parts else np.empty(0)
+        parts = []
+        for t, v in reversed(self._history[role]):  # queries are about the recent past: stop early
+            if t[-1] < start_ns:
+                break
+            if t[0] <= end_ns:
+                parts.append(v[(t >= start_ns) & (t <= end_ns)])
+        return np.concatenate(parts[::-1]) if parts else np.empty(0)
 
     def value_at(self, role: str, time_ns: int) -> float | None:
         """The last sample of ``role`` at or before ``time_ns`` (None if unknown)."""

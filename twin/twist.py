@@ -18,6 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from scipy.fft import next_fast_len
 
 
 @dataclass(frozen=True)
@@ -42,8 +43,9 @@ def _band_analytic(signal: NDArray, sample_rate_hz: float, band_hz: tuple[float,
     low, high = band_hz
     if not 0 < low < high < sample_rate_hz / 2:
         raise ValueError(f"band {low:g}–{high:g} Hz must lie inside (0, {sample_rate_hz / 2:g}) Hz")
-    n = signal.size
-    spectrum = np.fft.fft(signal - signal.mean())
+    size = signal.size
+    n = next_fast_len(size)  # zero-padded to a fast FFT length; the padding is cut off again
+    spectrum = np.fft.fft(signal - signal.mean(), n)
     freqs = np.fft.fftfreq(n, 1.0 / sample_rate_hz)
     f = np.abs(freqs)
     taper = max(taper_relative * (high - low), 2 * sample_rate_hz / n)
@@ -52,7 +54,7 @@ def _band_analytic(signal: NDArray, sample_rate_hz: float, band_hz: tuple[float,
     if integrate_radius_m is not None:
         with np.errstate(divide="ignore", invalid="ignore"):
             weight = np.where(f > 0, -weight / (integrate_radius_m * (2 * np.pi * f) ** 2), 0.0)
-    return np.fft.ifft(np.where(freqs > 0, 2.0, 0.0) * weight * spectrum)
+    return np.fft.ifft(np.where(freqs > 0, 2.0, 0.0) * weight * spectrum)[:size]
 
 
 def band_twist(acceleration: ArrayLike, sample_rate_hz: float, radius_m: float,

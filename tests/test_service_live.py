@@ -1,0 +1,216 @@
+"""Live monitoring end to end: ``squealguard monitor --play`` in a subprocess, watched on Zenoh.
+
+A short drive of the demo scenario (15 s, the resonant squeal from 7.2 s) is simulated as a BLF
+and played onto a virtual CAN bus in real time by the monitor itself. A Zenoh session in this
+test receives the resonance alarm while the drive plays; its latency from the simulated onset
+(ground truth) is printed. Then the monitor gets SIGINT (Ctrl-C) mid-drive: it must exit 0 with
+the store consistent and no traceback.
+
+Time mapping: the player keeps the log's timestamps and sends the first frame when the run
+starts; ``--json`` reports ``wall_seconds`` from that moment to the print, and this test notes
+when the output arrives, so playback start (wall clock) = output time − ``wall_seconds``, and a
+log time t is on the wall at playback start + (t − first frame time).
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ["RERUN_TELEMETRY_ENABLED"] = "false"
+
+import json
+import shutil
+import signal
+import subprocess
+import sys
+import threading
+import time
+import uuid
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import can
+import pytest
+import zenoh
+from zenoh_helpers import ROOT, free_port, loopback_config, wait_for
+
+from monitor.store import EventStore
+
+VEHICLE = "sim-bicycle-01"
+ENV = {**os.environ, "RERUN_TELEMETRY_ENABLED": "false"}
+NS = 1_000_000_000
+DRIVE_S = 15.0
+
+
+class Collector:
+    """Thread-safe list of (arrival wall time ns, key, JSON payload) from a subscriber callback."""
+
+    def __init__(self) -> None:
+        self.lock = threading.Lock()
+        self.items: list[tuple[int, str, dict[str, Any]]] = []
+
+    def __call__(self, sample: zenoh.Sample) -> None:
+        arrived = time.time_ns()
+        item = (arrived, str(sample.key_expr), json.loads(sample.payload.to_string()))
+        with self.lock:
+            self.items.append(item)
+
+    def snapshot(self) -> list[tuple[int, str, dict[str, Any]]]:
+        with self.lock:
+            return list(self.items)
+
+    def first(self, topic: str) -> tuple[int, str, dict[str, Any]] | None:
+        return next((item for item in self.snapshot() if item[1].endswith("/" + topic)), None)
+
+
+class TimedReader(threading.Thread):
+    """Reads a pipe to the end, noting the wall time (ns) its first bytes arrived."""
+
+    def __init__(self, pipe: Any) -> None:
+        super().__init__(daemon=True)
+        self.pipe = pipe
+        self.first_ns: int | None = None
+        self.chunks: list[str] = []
+
+    def run(self) -> None:
+        while chunk := self.pipe.read1(65536):
+            if self.first_ns is None:
+                self.first_ns = time.time_ns()
+            self.chunks.append(chunk.decode())
+
+    @property
+    def text(self) -> str:
+        return "".join(self.chunks)
+
+
+@dataclass
+class Drive:
+    blf: Path
+    truth: dict[str, Any]
+    log_start_ns: int
+
+
+@pytest.fixture(scope="module")
+def drive(tmp_path_factory: pytest.TempPathFactory) -> Drive:
+    """15 s of the demo scenario as BLF, with the demo's wheel description next to it (drive.toml)."""
+    folder = tmp_path_factory.mktemp("live")
+    blf = folder / "drive.blf"
+    result = subprocess.run([sys.executable, "-m", "monitor", "simulate", "--scenario", "demo", "--duration",
+                             str(DRIVE_S), "--sample-rate", "25600", "--seed", "3", "--out", str(blf)],
+                            capture_output=True, text=True, env=ENV, timeout=120, cwd=ROOT)
+    assert result.returncode == 0, result.stderr
+    shutil.copy(ROOT / "recordings" / "demo.toml", folder / "drive.toml")  # a BLF has no metadata
+    truth = json.loads((folder / "drive.truth.json").read_text())
+    with can.LogReader(str(blf)) as reader:
+        log_start_ns = round(next(iter(reader)).timestamp * NS)
+    assert log_start_ns == truth["run"]["start_time_ns"]
+    resonant = [e for e in truth["squeal_events"] if e["resonant"]]
+    assert resonant and resonant[0]["start_s"] < 9.0, "the drive needs an early resonant squeal"
+    return Drive(blf, truth, log_start_ns)
+
+
+@dataclass
+class LiveRun:
+    returncode: int
+    stderr: str
+    output: dict[str, Any]
+    received: list[tuple[int, str, dict[str, Any]]]
+    playback_start_ns: int
+    interrupted_after_s: float
+    store: Path
+
+
+@pytest.fixture(scope="module")
+def live(drive: Drive, tmp_path_factory: pytest.TempPathFactory) -> LiveRun:
+    folder = tmp_path_factory.mktemp("live-run")
+    store, err = folder / "events.db", folder / "err.txt"
+    port = free_port()
+    received = Collector()
+    config = loopback_config("peer", connect=[f"tcp/127.0.0.1:{port}"],
+                             extra={"connect/retry": {"period_init_ms": 20, "period_max_ms": 100,
+                                                      "period_increase_factor": 1.0}})
+    session = zenoh.open(config)  # first: it dials until the monitor listens
+    process = None
+    try:
+        subscriber = session.declare_subscriber("squealguard/**", received)
+        with err.open("w") as stderr:
+            process = subprocess.Popen(
+                [sys.executable, "-m", "monitor", "monitor", "--play", str(drive.blf), "--channel",
+                 f"sgtest-{uuid.uuid4().hex[:8]}", "--zenoh-listen", f"tcp/127.0.0.1:{port}", "--store", str(store),
+                 "--json"], stdout=subprocess.PIPE, stderr=stderr, env=ENV, cwd=ROOT, start_new_session=True)
+            reader = TimedReader(process.stdout)
+            reader.start()
+            # the alarm, then Ctrl-C a second later (the drive plays 15 s; the squeal lasts to 14.7 s)
+            assert wait_for(lambda: received.first("resonance") is not None or process.poll() is not None,
+                            timeout=60, interval=0.01)
+            alarm_seen = time.monotonic()
+            time.sleep(1.0)
+            assert process.poll() is None, "the monitor ended before it was interrupted"
+            process.send_signal(signal.SIGINT)
+            interrupted = time.monotonic()
+            returncode = process.wait(timeout=30)
+            reader.join(timeout=10)
+        wait_for(lambda: any(k.endswith("/status") and p["status"]["status"] == "finished"
+                             for _, k, p in received.snapshot()), timeout=5)
+        subscriber.undeclare()
+    finally:
+        if process is not None and process.poll() is None:
+            os.killpg(process.pid, signal.SIGKILL)
+            process.wait(timeout=10)
+        session.close()
+    output = json.loads(reader.text)
+    assert reader.first_ns is not None
+    playback_start_ns = reader.first_ns - round(output["wall_seconds"] * NS)
+    return LiveRun(returncode, err.read_text(), output, received.snapshot(), playback_start_ns,
+                   interrupted - alarm_seen, store)
+
+
+def test_resonance_alarm_arrives_before_the_recording_ends(drive: Drive, live: LiveRun) -> None:
+    alarm = next((item for item in live.received if item[1].endswith("/resonance")), None)
+    assert alarm is not None, "no resonance alarm on Zenoh"
+    arrived_ns, key, payload = alarm
+    assert key == f"squealguard/{VEHICLE}/front/resonance"
+    event = payload["event"]
+    assert payload["schema"] == "squealguard.event" and payload["topic"] == "resonance"
+    assert event["kind"] == "squeal" and event["end_ns"] is None and event["data"]["resonant"] is True
+    assert payload["from_backlog"] is False  # the viewer was there
+
+    def on_wall(log_ns: int) -> int:
+        return live.playback_start_ns + (log_ns - drive.log_start_ns)
+
+    truth = next(e for e in drive.truth["squeal_events"] if e["resonant"])
+    latency_s = (arrived_ns - on_wall(truth["start_ns"])) / NS
+    detected_s = (arrived_ns - on_wall(event["start_ns"])) / NS
+    playback_end_ns = on_wall(drive.log_start_ns + round(DRIVE_S * NS))
+    print(f"\nresonance alarm on Zenoh {latency_s * 1e3:.0f} ms after the simulated onset (truth start "
+          f"{truth['start_s']:.3f} s), {detected_s * 1e3:.0f} ms after the detector's start; "
+          f"{(playback_end_ns - arrived_ns) / NS:.1f} s before the recording ends")
+    assert arrived_ns < on_wall(truth["end_ns"]) < playback_end_ns  # while the squeal still lasts
+    assert -0.1 < latency_s < 1.0
+    # the mapping itself: the monitor's first status leaves after the player started, within a second
+    running = next(p for _, k, p in live.received if k.endswith("/status") and p["status"]["status"] == "running")
+    assert 0 <= running["emitted_ns"] - live.playback_start_ns < NS
+
+
+def test_ctrl_c_stops_cleanly_with_the_store_consistent(live: LiveRun) -> None:
+    assert live.returncode == 0, live.stderr
+    assert "Traceback" not in live.stderr and "not properly shut down" not in live.stderr
+    out = live.output
+    assert out["schema"] == "squealguard.monitor" and out["partial"] is True
+    assert out["detail"] == "interrupted by the user (Ctrl-C)"
+    assert out["frames"] > 0 and out["error_frames"] == 0
+    with EventStore(live.store, create=False) as store:
+        assert store.interrupted == []
+        (row,) = store.recordings()
+        assert row.recording_id == out["run_id"] and row.status == "partial"
+        assert row.detail.startswith("interrupted by the user") and row.finished_utc is not None
+        events = store.events()
+    squeal = [e for e in events if e["kind"] == "squeal"]
+    assert squeal and all(e["end_ns"] is not None for e in events)  # the open squeal was closed at the stop
+    assert {e["event_id"] for e in events} == {e["event_id"] for e in out["events"]}
+    assert squeal[0]["data"]["resonant"] is True and squeal[0]["data"]["damage"] > 0
+    statuses = [p["status"] for _, k, p in live.received if k.endswith("/status")]
+    assert statuses[-1]["status"] == "finished" and statuses[-1]["partial"] is True
+    assert statuses[-1]["detail"] == out["detail"]
+    assert {p["event"]["event_id"] for _, k, p in live.received if "event" in p} == {e["event_id"] for e in events}
