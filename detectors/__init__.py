@@ -1,4 +1,6 @@
-"""Detectors: streaming squeal detection, hub–rim mode identification, resonance.
+"""Detectors: streaming squeal detection, hub–rim mode identification, resonance (docs/detectors.md).
 
-Not built yet (issue 5).
+``squeal.SquealDetector`` finds tonal squeal in an accelerometer channel, ``hub_mode.HubModeIdentifier``
+identifies the hub–rim torsional mode from quiet data, ``resonance.ResonanceDetector`` checks each squeal
+against it; ``context.BrakeContext`` tracks the brake state and ``events.Event`` is what they all produce.
 """

@@ -92,6 +92,15 @@ class Event:
         data.update(values)
         return replace(self, end_ns=int(end_ns), data=data)
 
+    def __reduce__(self) -> tuple[Any, ...]:
+        """Pickle support (``data`` is a read-only mapping proxy, which pickle cannot store as such).
+
+        Events travel between processes this way, e.g. from Dask workers to the batch
+        coordinator (``monitor.batch``); the copy is equal field by field, data values unchanged.
+        """
+        return (self.__class__, (self.kind, self.wheel, self.start_ns, self.end_ns, self.channel, dict(self.data),
+                                 self.degraded, self.provenance))
+
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready dictionary (NaN and infinities become None)."""
         return {

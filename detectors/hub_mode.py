@@ -1,15 +1,21 @@
 """Identification of the hub–rim torsional mode from the hub accelerometer.
 
 While the brake is quiet, road excitation (broadband) makes the lightly damped
-hub–rim mode ring. Welch-averaged spectra of the quiet stretches are fitted
-with the acceleration response of a single mode under broadband torque,
+hub–rim mode ring. Welch spectra of the quiet stretches, averaged by the median
+over segments (an impact ringing in one segment would dominate a mean and pull
+the peak towards its own frequency), are fitted with the acceleration response
+of a single mode under broadband torque,
 
     S(f) = C f⁴ / ((f_n² − f²)² + (2 ζ f_n f)²) + B,
 
-giving f_n and ζ with standard errors from the fit. Each quiet stretch of at
-least ``min_quiet_s`` gives one ``hub_mode`` event; a fall of f_n below the
-baseline by more than ``drift_threshold_relative`` (and by more than three
-combined standard errors) gives a ``hub_mode_drift`` event: the wheel got softer.
+giving f_n and ζ with standard errors from the fit. Every ``min_quiet_s`` of
+quiet data gives one ``hub_mode`` event: one long quiet stretch (up to
+``max_quiet_s`` averaged), or several short ones between brake applications
+gathered within ``max_span_s`` (a brake matrix with 3 s pauses is never quiet
+for 3 s at a time). Welch segments never straddle an interruption. A fall of
+f_n below the baseline by more than ``drift_threshold_relative`` (and by more
+than three combined standard errors) gives a ``hub_mode_drift`` event: the
+wheel got softer.
 """
 
 from __future__ import annotations
@@ -42,10 +48,17 @@ class HubModeConfig:
         Welch segment length (frequency resolution ≈ 1/segment_s).
     min_quiet_s, max_quiet_s
         Quiet time needed for one estimate, and the most averaged into one.
+    max_span_s
+        Short quiet stretches are averaged together while the first is at most this old;
+        older quiet time that did not reach ``min_quiet_s`` is dropped.
     fit_half_width_relative
         Fit window around the peak, ± this fraction of its frequency.
     drift_threshold_relative
         Fall of f_n below the baseline that counts as drift.
+    reference_estimates
+        The resonance check uses the median frequency and damping of the last this many
+        estimates since the start or the last drift (one estimate's damping scatters by
+        ≈ 5 %, and the resonance threshold is in bandwidths 2 ζ f_n).
     baseline_estimates
         Number of first estimates whose median is the baseline.
     min_peak_prominence_db
@@ -60,8 +73,10 @@ class HubModeConfig:
     segment_s: float = 0.32
     min_quiet_s: float = 3.0
     max_quiet_s: float = 10.0
+    max_span_s: float = 60.0
     fit_half_width_relative: float = 0.25
     drift_threshold_relative: float = 0.02
+    reference_estimates: int = 5
     baseline_estimates: int = 2
     min_peak_prominence_db: float = 10.0
 
@@ -75,6 +90,7 @@ class HubModeEstimate:
     start_ns: int
     end_ns: int
     segments: int
+    quiet_s: float = 0.0  # quiet time averaged (≤ end − start when gathered from several stretches)
 
 
 def fit_single_mode(freqs: np.ndarray, psd: np.ndarray, peak_hz: float,
@@ -136,19 +152,19 @@ class HubModeIdentifier:
         self._rate: float | None = None
         self._buffer = np.empty(0)
         self._buffer_t0_ns = 0
-        self._psd_sum: np.ndarray | None = None
-        self._segments = 0
+        self._psd_parts: list[np.ndarray] = []  # one periodogram per Welch segment
         self._quiet_start_ns: int | None = None
         self._quiet_end_ns = 0
         self._baseline: float | None = None
         self._baseline_std = 0.0
         self._drift_reported = False
+        self._reference_from = 0
 
     def feed(self, item: SampleBlock | Gap) -> list[Event]:
         if item.channel != self.channel:
             return []
         if isinstance(item, Gap):
-            return self._end_quiet()
+            return self._interrupt()
         if self._rate != item.sample_rate_hz:
             events = self._end_quiet()
             self._setup(item.sample_rate_hz)
@@ -156,16 +172,19 @@ class HubModeIdentifier:
             events = []
         quiet = self._is_quiet(item)
         if not quiet:
-            return events + self._end_quiet()
+            return events + self._interrupt()
         samples = np.asarray(item.samples, dtype=float)
         if not np.all(np.isfinite(samples)):
-            return events + self._end_quiet()
+            return events + self._interrupt()
         if not self._buffer.size:
             self._buffer_t0_ns = item.t0_ns
         elif abs(item.t0_ns - (self._buffer_t0_ns + round(self._buffer.size * NS_PER_S / self._rate))) > \
                 NS_PER_S / self._rate:
-            events += self._end_quiet()
+            events += self._interrupt()
             self._buffer_t0_ns = item.t0_ns
+        if self._quiet_start_ns is not None and \
+                item.t0_ns - self._quiet_start_ns > self.config.max_span_s * NS_PER_S:
+            self._discard()  # short quiet stretches too far apart: start afresh
         if self._quiet_start_ns is None:
             self._quiet_start_ns = item.t0_ns
         self._buffer = np.concatenate([self._buffer, samples])
@@ -175,12 +194,11 @@ class HubModeIdentifier:
             segment = segment - segment.mean()
             spectrum = np.fft.rfft(segment * self._window)
             power = (spectrum.real**2 + spectrum.imag**2) * self._psd_scale
-            self._psd_sum = power if self._psd_sum is None else self._psd_sum + power
-            self._segments += 1
+            self._psd_parts.append(power)
             self._buffer = self._buffer[n // 2:]  # 50 % overlap
             self._buffer_t0_ns += round(n // 2 * NS_PER_S / self._rate)
         self._quiet_end_ns = item.end_ns
-        if self._segments * self._n / 2 / self._rate >= self.config.max_quiet_s:
+        if self._quiet_s >= self.config.max_quiet_s:
             events += self._end_quiet()
         return events
 
@@ -202,17 +220,34 @@ class HubModeIdentifier:
         braking = self.context.is_braking(block.t0_ns, block.end_ns)
         return not braking
 
-    def _end_quiet(self) -> list[Event]:
-        events: list[Event] = []
-        quiet_s = self._segments * self._n / 2 / self._rate if self._rate else 0.0
-        if self._psd_sum is not None and quiet_s >= self.config.min_quiet_s:
-            estimate = self._identify(self._psd_sum / self._segments)
-            if estimate is not None:
-                events += self._report(estimate)
-        self._psd_sum = None
-        self._segments = 0
+    @property
+    def _quiet_s(self) -> float:
+        return self._segments * self._n / 2 / self._rate if self._rate else 0.0
+
+    @property
+    def _segments(self) -> int:
+        return len(self._psd_parts)
+
+    def _interrupt(self) -> list[Event]:
+        """Quiet data stopped (brake, squeal, gap, NaN): identify if enough was gathered, else keep it."""
+        if self._quiet_s >= self.config.min_quiet_s:
+            return self._end_quiet()
+        self._buffer = np.empty(0)  # Welch segments never straddle the interruption
+        return []
+
+    def _discard(self) -> None:
+        self._psd_parts = []
         self._buffer = np.empty(0)
         self._quiet_start_ns = None
+
+    def _end_quiet(self) -> list[Event]:
+        events: list[Event] = []
+        if self._psd_parts and self._quiet_s >= self.config.min_quiet_s:
+            # median over segments (its bias, ln 2 for χ²₂ periodograms, is the same at every frequency)
+            estimate = self._identify(np.median(np.asarray(self._psd_parts), axis=0))
+            if estimate is not None:
+                events += self._report(estimate)
+        self._discard()
         return events
 
     def _identify(self, psd: np.ndarray) -> HubModeEstimate | None:
@@ -244,7 +279,8 @@ class HubModeIdentifier:
                      fn_std, zeta, peak_hz)
             return None
         return HubModeEstimate(float(fn), float(fn_std), float(zeta), float(zeta_std),
-                               int(self._quiet_start_ns or 0), int(self._quiet_end_ns), self._segments)
+                               int(self._quiet_start_ns or 0), int(self._quiet_end_ns), self._segments,
+                               self._quiet_s)
 
     def _report(self, estimate: HubModeEstimate) -> list[Event]:
         self.estimates.append(estimate)
@@ -255,7 +291,8 @@ class HubModeIdentifier:
             "damping_ratio": estimate.damping_ratio,
             "damping_ratio_std": estimate.damping_ratio_std,
             "segments": estimate.segments,
-            "quiet_s": (estimate.end_ns - estimate.start_ns) / NS_PER_S,
+            "quiet_s": estimate.quiet_s,
+            "span_s": (estimate.end_ns - estimate.start_ns) / NS_PER_S,
         }
         events = [Event("hub_mode", self.wheel, estimate.start_ns, estimate.end_ns, self.channel, data, (),
                         (f"hub-mode identification: Welch {self._n} at {self._rate:g} Hz, single-mode fit",))]
@@ -268,6 +305,7 @@ class HubModeIdentifier:
             combined = math.hypot(self._baseline_std, estimate.frequency_std_hz)
             if fall > self.config.drift_threshold_relative * self._baseline and fall > 3 * combined:
                 self._drift_reported = True
+                self._reference_from = len(self.estimates) - 1  # the wheel changed: older estimates no longer apply
                 events.append(Event("hub_mode_drift", self.wheel, estimate.start_ns, estimate.end_ns,
                                     self.channel, {
                                         "index": 0,
@@ -277,6 +315,15 @@ class HubModeIdentifier:
                                         "significance_sigma": fall / combined if combined > 0 else math.inf,
                                     }, (), ("hub-mode drift: fall below baseline",)))
         return events
+
+    @property
+    def reference(self) -> tuple[float, float, int] | None:
+        """(f_n, ζ, estimates used): medians of the last ``reference_estimates`` since the start or the drift."""
+        recent = self.estimates[self._reference_from:][-max(1, self.config.reference_estimates):]
+        if not recent:
+            return None
+        return (float(np.median([e.frequency_hz for e in recent])),
+                float(np.median([e.damping_ratio for e in recent])), len(recent))
 
     @property
     def latest(self) -> HubModeEstimate | None:

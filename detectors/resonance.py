@@ -1,9 +1,10 @@
 """Resonance detector: each squeal event against the hub–rim mode.
 
 The hub–rim frequency and damping come from the identification
-(``HubModeIdentifier``) where an estimate exists, from the twin otherwise;
-the event records which (``hub_frequency_source``). Thresholds: see
-``twin.resonance``.
+(``HubModeIdentifier.reference``: medians of the recent estimates) where an
+estimate exists, from the twin otherwise; the event records which
+(``hub_frequency_source``, and ``hub_estimates``, the number of estimates the
+medians are of). Thresholds: see ``twin.resonance``.
 """
 
 from __future__ import annotations
@@ -23,14 +24,15 @@ class ResonanceDetector:
         self.identifier = identifier
         self.max_bandwidths = max_bandwidths
 
-    def hub_reference(self) -> tuple[float, float, str] | None:
-        """(f_H, ζ_H, source) with source ``identified`` or ``twin``."""
-        if self.identifier is not None and self.identifier.latest is not None:
-            est = self.identifier.latest
-            return est.frequency_hz, est.damping_ratio, "identified"
+    def hub_reference(self) -> tuple[float, float, str, int] | None:
+        """(f_H, ζ_H, source, estimates) with source ``identified`` (medians of recent estimates) or ``twin``."""
+        reference = self.identifier.reference if self.identifier is not None else None
+        if reference is not None:
+            frequency, damping, count = reference
+            return frequency, damping, "identified", count
         if self.twin_hub_mode is not None:
             hub = self.twin_hub_mode
-            return hub.natural_frequency_hz, hub.damping_ratio, "twin"
+            return hub.natural_frequency_hz, hub.damping_ratio, "twin", 0
         return None
 
     def assess(self, event: Event) -> Event:
@@ -39,10 +41,10 @@ class ResonanceDetector:
         reference = self.hub_reference()
         if reference is None:
             return event.with_data("resonance: no hub–rim frequency known", resonant=None)
-        f_h, zeta, source = reference
+        f_h, zeta, source, count = reference
         assessment = assess_resonance(float(event.data["frequency_hz"]), f_h, zeta, self.max_bandwidths)
         return event.with_data(
             f"resonance: hub–rim mode from {source}, threshold {self.max_bandwidths:g} half-power bandwidths",
             **{k: v for k, v in assessment.as_dict().items() if k != "squeal_frequency_hz"},
-            hub_frequency_source=source,
+            hub_frequency_source=source, hub_estimates=count,
         )

@@ -7,8 +7,12 @@ sides, excluding a guard band). Peaks are refined between bins (Gaussian
 interpolation on the log power), harmonics of a stronger simultaneous peak
 are dropped (clipping makes them), and peaks are linked into tracks by
 frequency. A track becomes a squeal event once it lasted ``min_duration_s``
-while the brake was applied; it ends after ``hold_frames`` frames without a
-peak above the off-threshold (hysteresis).
+longer than one analysis window (so that an impact ringing down within a
+window is not a squeal) while the brake was applied; it ends after ``hold_frames`` frames without a
+peak above the off-threshold (hysteresis). An ended event stays open for
+``merge_gap_s``: a squeal that drops into the noise and comes back at the same
+frequency within the same brake application (intermittent squeal under
+wire-brush noise) continues the event instead of starting a new one.
 
 Frames are anchored to the sample index since the start of a continuous
 segment, so the result is the same whether the samples arrive as one block or
@@ -24,7 +28,7 @@ import math
 from dataclasses import dataclass, field, replace
 
 import numpy as np
-from numpy.lib.stride_tricks import sliding_window_view
+import scipy.fft
 
 from detectors.context import BrakeContext
 from detectors.events import Event
@@ -58,9 +62,16 @@ class SquealConfig:
         Neighbourhood used for the local background, and the part of it next to
         the peak that is excluded.
     min_duration_s
-        Duration a track must last before it is an event.
+        How much longer than one analysis window a track must last before it is an
+        event. A transient shorter than the window (an impact ringing down) shows in
+        up to window/hop frames, so a track needs window/hop frames plus
+        ``min_duration_s`` worth of hops (7 frames, 140 ms, with the defaults).
     hold_frames
         Frames without a peak before a track ends.
+    merge_gap_s
+        A new confirmed track within this time after an ended event, at its frequency and in the
+        same brake application, continues that event (0: never). The event's close is announced
+        once the gap has passed or the application has ended.
     track_tolerance_hz, track_tolerance_relative
         A peak continues a track if it is within max(tolerance_hz, relative × f).
     max_tones
@@ -82,6 +93,7 @@ class SquealConfig:
     guard_half_width_hz: float = 40.0
     min_duration_s: float = 0.06
     hold_frames: int = 3
+    merge_gap_s: float = 2.0
     track_tolerance_hz: float = 25.0
     track_tolerance_relative: float = 0.01
     max_tones: int = 4
@@ -150,10 +162,13 @@ class SquealDetector:
         self.unit = ""
         self._rate: float | None = None
         self._buffer = np.empty(0)
+        self._pending: list[np.ndarray] = []  # samples not yet in the buffer (a batch in the making)
+        self._pending_size = 0
         self._segment_t0_ns = 0
         self._consumed = 0  # samples of the segment already dropped from the buffer
         self._next_frame = 0  # sample index (in the segment) of the next frame start
         self._tracks: list[_Track] = []
+        self._dormant: list[_Track] = []  # ended events that a returning tone may continue
         self._track_count = 0
         self._clipped: list[tuple[int, int]] = []  # saturated sample intervals (segment indices)
         self.frames_processed = 0
@@ -175,15 +190,15 @@ class SquealDetector:
             self._setup(item.sample_rate_hz)
         self.unit = item.unit
         if "clipped" in item.degraded:
-            offset = self._consumed + self._buffer.size
+            offset = self._consumed + self._buffer.size + self._pending_size
             self._clipped.append((offset, offset + item.n_samples))
         samples = np.asarray(item.samples, dtype=float)
-        bad = ~np.isfinite(samples)
-        if bad.any():
+        bad = None if math.isfinite(samples.sum()) else ~np.isfinite(samples)  # a sum is NaN if any sample is
+        if bad is not None and bad.any():
             self.nan_samples += int(bad.sum())
             events += self._feed_with_nans(item, samples, bad)
         else:
-            if not self._buffer.size and self._consumed == 0 and self._next_frame == 0:
+            if not self._buffer.size and not self._pending and self._consumed == 0 and self._next_frame == 0:
                 self._segment_t0_ns = item.t0_ns
             events += self._append(samples)
         return events
@@ -193,7 +208,7 @@ class SquealDetector:
         edges = np.flatnonzero(np.diff(np.concatenate([[1], bad.astype(np.int8), [1]])))
         # edges come in pairs: start and end of each finite run
         for start, stop in zip(edges[::2], edges[1::2], strict=False):
-            if start > 0 or self._buffer.size or self._consumed:
+            if start > 0 or self._buffer.size or self._pending or self._consumed:
                 events += self._restart("nan")
             self._segment_t0_ns = item.sample_time_ns(int(start))
             events += self._append(samples[start:stop])
@@ -203,7 +218,7 @@ class SquealDetector:
 
     def flush(self) -> list[Event]:
         """Close every open event (end of stream)."""
-        return self._close_all("end")
+        return self._drain() + self._close_all("end")
 
     def _setup(self, rate: float) -> None:
         self._rate = rate
@@ -216,34 +231,71 @@ class SquealDetector:
         low, high = self.config.band_hz
         self._w = max(2, round(self.config.background_half_width_hz / df))
         self._g = max(2, round(self.config.guard_half_width_hz / df))
-        self._lo = max(1, math.floor(low / df))
-        self._hi = min(n // 2 - 1, math.ceil(high / df))
+        # the background needs w bins on either side of a peak: the searched bins stay w + 2 from DC and Nyquist
+        self._lo = max(self._w + 2, math.floor(low / df))
+        self._hi = min(n // 2 - self._w - 2, math.ceil(high / df))
         self._pad_lo = max(0, self._lo - self._w - 1)
         self._pad_hi = min(n // 2 + 1, self._hi + self._w + 2)
         self._df = df
-        self._min_frames = max(2, math.ceil(self.config.min_duration_s * rate / self._hop))
+        self._min_frames = max(2, math.ceil((n + self.config.min_duration_s * rate) / self._hop))
+        self._batch_frames = self._min_frames
+        self._offsets = np.arange(-self._w, self._w + 1)
+        self._scale = 4.0 / (n * self._window_power)  # lobe power → squared amplitude
+        # a peak's level comes from its 5-bin lobe; its own bin must hold at least a fifth of that
+        self._level_lobe_power = 2.0 * 10 ** (self.config.min_level_db / 10) / self._scale
+        self._level_floor = self._level_lobe_power / 5.0
+        self._prominence_off_factor = 3.0 * 10 ** (self.config.prominence_off_db / 10)
 
     def _restart(self, reason: str) -> list[Event]:
-        events = self._close_all(reason)
+        events = self._drain() + self._close_all(reason)
         self._buffer = np.empty(0)
+        self._pending, self._pending_size = [], 0
         self._consumed = 0
         self._next_frame = 0
         self._clipped = []
         return events
 
     # -- framing -----------------------------------------------------------
-    def _append(self, samples: np.ndarray) -> list[Event]:
-        if not self._buffer.size and self._consumed == 0 and self._next_frame == 0 and not samples.size:
+    def _frames_due(self) -> int:
+        """Complete frames to gather before computing their spectra together.
+
+        Up to ``min_frames`` (a batch amortises the cost of each numpy call), but never so many
+        that a track could have been confirmed in the meantime: an open event is announced with
+        the very block that completes its confirming frame, as without batching.
+        """
+        due = self._batch_frames
+        for track in self._tracks:
+            if not track.confirmed and not track.rejected:
+                due = min(due, max(1, self._min_frames - len(track.times_ns)))
+        return due
+
+    def _drain(self) -> list[Event]:
+        """Analyse every complete frame still waiting in the batch."""
+        if self._rate is None:
             return []
-        self._mark_clipping(samples)
-        self._buffer = np.concatenate([self._buffer, samples]) if self._buffer.size else samples.copy()
+        return self._append(np.empty(0), drain=True)
+
+    def _append(self, samples: np.ndarray, drain: bool = False) -> list[Event]:
+        if not self._buffer.size and not self._pending and self._consumed == 0 and self._next_frame == 0 \
+                and not samples.size:
+            return []
+        if samples.size:
+            self._pending.append(samples)
+            self._pending_size += samples.size
         n, hop = self._n, self._hop
         start = self._next_frame - self._consumed
-        available = self._buffer.size - start
-        if available < n:
+        available = self._buffer.size + self._pending_size - start
+        if available < n or ((available - n) // hop + 1 < self._frames_due() and not drain):
             return []
+        if self._pending:
+            new = np.concatenate(self._pending) if len(self._pending) > 1 else self._pending[0]
+            self._pending, self._pending_size = [], 0
+            self._mark_clipping(new)
+            self._buffer = np.concatenate([self._buffer, new]) if self._buffer.size else new.copy()
+        available = self._buffer.size - start
         count = (available - n) // hop + 1
-        frames = sliding_window_view(self._buffer[start:start + (count - 1) * hop + n], n)[::hop]
+        itemsize = self._buffer.itemsize  # frames as a strided view of the (contiguous) buffer, no copy
+        frames = np.ndarray((count, n), self._buffer.dtype, self._buffer, start * itemsize, (hop * itemsize, itemsize))
         events = self._process(frames, self._next_frame)
         self._next_frame += count * hop
         drop = self._next_frame - self._consumed
@@ -252,7 +304,7 @@ class SquealDetector:
         return events
 
     def _mark_clipping(self, samples: np.ndarray) -> None:
-        """Three equal consecutive samples at the block's extreme value are saturation."""
+        """Three equal consecutive samples at the extreme value of the new samples are saturation."""
         if samples.size < 3:
             return
         magnitude = np.abs(samples)
@@ -260,6 +312,8 @@ class SquealDetector:
         if peak == 0:
             return
         at_peak = magnitude == peak
+        if np.count_nonzero(at_peak) < 3:  # the usual block: its extreme is a single sample
+            return
         runs = np.flatnonzero(at_peak[:-2] & at_peak[1:-1] & at_peak[2:])
         if runs.size:
             offset = self._consumed + self._buffer.size
@@ -270,53 +324,76 @@ class SquealDetector:
         return any(a < stop and b >= start for a, b in self._clipped)
 
     # -- spectra -----------------------------------------------------------
-    def _process(self, frames: np.ndarray, first_index: int) -> list[Event]:
-        spectrum = np.fft.rfft(frames * self._window, axis=1)[:, self._pad_lo:self._pad_hi]
-        power = spectrum.real**2 + spectrum.imag**2
-        self.frames_processed += power.shape[0]
+    def _candidates(self, power: np.ndarray) -> dict[int, list[tuple[float, float, float, float]]]:
+        """Tonal peaks per frame: (frequency, level dB, prominence dB, peak power), frame index → list.
+
+        Cheap necessary conditions first over the whole band (a local maximum whose own bin holds at
+        least a fifth of the level threshold's lobe power); prominence, level and the interpolated
+        frequency are then computed at those few bins only.
+        """
+        lo, hi = self._lo - self._pad_lo, self._hi - self._pad_lo
+        width = power.shape[1]
+        flat = power.ravel()
+        candidate = power >= self._level_floor  # most bins of most frames fail this
+        candidate[:, :lo] = False
+        candidate[:, hi:] = False
+        at = np.flatnonzero(candidate)  # flat indices into power
+        if not at.size:
+            return {}
+        peak = flat[at]
+        at = at[(peak > flat[at - 1]) & (peak >= flat[at + 1])]  # local maxima
+        if not at.size:
+            return {}
         w, g = self._w, self._g
-        cumulative = np.concatenate([np.zeros((power.shape[0], 1)), np.cumsum(power, axis=1)], axis=1)
-        lo = self._lo - self._pad_lo
-        hi = self._hi - self._pad_lo
-        centre = np.arange(lo, hi)
-        outer = cumulative[:, centre + w + 1] - cumulative[:, centre - w]
-        inner = cumulative[:, centre + g + 1] - cumulative[:, centre - g]
-        background = (outer - inner) / (2 * (w - g))
-        peak3 = power[:, centre - 1] + power[:, centre] + power[:, centre + 1]
+        # the neighbourhood of every candidate in one gather: background, guard, peak and lobe from it
+        # (the band keeps w + 2 bins from either end of the spectrum, so it never reaches into another frame)
+        around = flat[at[:, None] + self._offsets]
+        background = (around.sum(axis=1) - around[:, w - g:w + g + 1].sum(axis=1)) * (1.0 / (2 * (w - g)))
+        peak3 = around[:, w - 1:w + 2].sum(axis=1)
+        lobe = around[:, w - 2:w + 3].sum(axis=1)
+        # thresholds on linear powers first; logarithms only for the peaks that pass
+        keep = (peak3 >= self._prominence_off_factor * background) & (lobe >= self._level_lobe_power)
+        if not keep.any():
+            return {}
+        keep = np.flatnonzero(keep)
+        at, peak3, background, lobe = at[keep], peak3[keep], background[keep], lobe[keep]
+        p_m, p_0, p_p = around[keep, w - 1], around[keep, w], around[keep, w + 1]
+        rows = at // width
         with np.errstate(divide="ignore", invalid="ignore"):
             prominence_db = 10 * np.log10(peak3 / (3 * background))
-        local_max = (power[:, centre] > power[:, centre - 1]) & (power[:, centre] >= power[:, centre + 1])
-        candidate = local_max & (prominence_db >= self.config.prominence_off_db)
+            level_db = 10 * np.log10(lobe * (self._scale / 2.0))
+            l_m, l_0, l_p = np.log(p_m), np.log(p_0), np.log(p_p)
+            denominator = l_m - 2 * l_0 + l_p
+            delta = np.where(denominator < 0, 0.5 * (l_m - l_p) / np.where(denominator < 0, denominator, -1.0), 0.0)
+        frequency = (at - rows * width + self._pad_lo + delta) * self._df
+        by_frame: dict[int, list[tuple[float, float, float, float]]] = {}
+        for r, f, level, prominence, peak in zip(rows.tolist(), frequency.tolist(), level_db.tolist(),
+                                                 prominence_db.tolist(), p_0.tolist(), strict=True):
+            by_frame.setdefault(r, []).append((f, level, prominence, peak))
+        return by_frame
+
+    def _process(self, frames: np.ndarray, first_index: int) -> list[Event]:
+        # scipy's pocketfft runs the frames of a batch side by side (SIMD): ≈ 30 % faster than numpy.fft here
+        spectrum = scipy.fft.rfft(frames * self._window, axis=1)[:, self._pad_lo:self._pad_hi]
+        power = spectrum.real**2
+        power += spectrum.imag**2
+        self.frames_processed += power.shape[0]
+        by_frame = self._candidates(power)
         events: list[Event] = []
-        rows, cols = np.nonzero(candidate)
-        by_frame: dict[int, list[int]] = {}
-        for r, c in zip(rows.tolist(), cols.tolist(), strict=True):
-            by_frame.setdefault(r, []).append(c)
-        scale = 4.0 / (self._n * self._window_power)
         for r in range(power.shape[0]):
+            peaks = by_frame.get(r)
+            if peaks is None and not self._tracks and not self._dormant:
+                continue  # nothing sounds and nothing is open: no state to update
             index = first_index + r * self._hop
             t_ns = self._segment_t0_ns + round((index + self._n / 2) * NS_PER_S / self._rate)
             clipped = bool(self._clipped) and self._is_clipped(index, index + self._n)
-            peaks = []
-            for c in by_frame.get(r, ()):
-                k = c + lo
-                p_m, p_0, p_p = power[r, k - 1], power[r, k], power[r, k + 1]
-                denominator = math.log(p_m) - 2 * math.log(p_0) + math.log(p_p)
-                delta = 0.5 * (math.log(p_m) - math.log(p_p)) / denominator if denominator < 0 else 0.0
-                frequency = (k + self._pad_lo + delta) * self._df
-                lobe = float(power[r, k - 2:k + 3].sum())
-                amplitude_rms = math.sqrt(max(lobe * scale, 0.0) / 2.0)
-                level_db = 20 * math.log10(amplitude_rms) if amplitude_rms > 0 else -math.inf
-                if level_db < self.config.min_level_db:
-                    continue
-                peaks.append((frequency, level_db, float(prominence_db[r, c]), p_0))
-            peaks = self._drop_harmonics(peaks)
-            events += self._update_tracks(t_ns, peaks, clipped)
+            events += self._update_tracks(t_ns, self._drop_harmonics(peaks) if peaks else [], clipped)
         return events
 
     def _drop_harmonics(self, peaks: list[tuple[float, float, float, float]]) -> list:
         """Keep the strongest peaks that are not harmonics (aliased too) of a stronger kept peak."""
-        peaks.sort(key=lambda p: -p[3])
+        if len(peaks) > 1:
+            peaks.sort(key=lambda p: -p[3])
         kept: list[tuple[float, float, float, float]] = []
         for peak in peaks:
             if not any(self._is_harmonic(peak[0], base[0]) for base in kept):
@@ -332,10 +409,14 @@ class SquealDetector:
         that alias back into the band.
         """
         rate = self._rate
-        k = np.arange(2, self.config.max_harmonic + 1)
-        folded = np.abs(np.mod(k * base + rate / 2, rate) - rate / 2)
-        tolerance = np.maximum(2 * self._df, k * self.config.harmonic_tolerance_relative * base)
-        return bool(np.any(np.abs(folded - frequency) <= tolerance))
+        half = rate / 2
+        two_bins = 2 * self._df
+        relative = self.config.harmonic_tolerance_relative * base
+        for k in range(2, self.config.max_harmonic + 1):
+            folded = abs((k * base + half) % rate - half)
+            if abs(folded - frequency) <= max(two_bins, k * relative):
+                return True
+        return False
 
     # -- tracking ----------------------------------------------------------
     def _tolerance(self, frequency: float) -> float:
@@ -364,12 +445,50 @@ class SquealDetector:
         remaining = []
         for track in self._tracks:
             if track.missed > self.config.hold_frames:
-                events += self._finish(track, "ended")
+                if track.confirmed and self.config.merge_gap_s > 0:
+                    self._dormant.append(track)
+                else:
+                    events += self._finish(track, "ended")
                 continue
             if not track.confirmed and not track.rejected and len(track.times_ns) >= self._min_frames:
-                events += self._confirm(track)
+                announced, track = self._confirm(track)
+                events += announced
             remaining.append(track)
         self._tracks = remaining
+        return events + self._expire_dormant(t_ns)
+
+    def _same_application(self, a_ns: int, b_ns: int) -> bool:
+        if self.context is None or not self.context.has_pressure:
+            return True
+        application = self.context.application_at(a_ns)
+        return application is not None and application == self.context.application_at(b_ns)
+
+    def _merge(self, track: _Track) -> _Track:
+        """A newly confirmed track continues a dormant event at its frequency (same application, within the gap)."""
+        frequency = float(np.median(track.freqs_hz))
+        gap_ns = self.config.merge_gap_s * NS_PER_S
+        for dormant in sorted(self._dormant, key=lambda d: -d.times_ns[-1]):
+            if (abs(frequency - dormant.frequency_hz) <= self._tolerance(dormant.frequency_hz)
+                    and track.times_ns[0] - dormant.times_ns[-1] <= gap_ns
+                    and self._same_application(dormant.times_ns[-1], track.times_ns[0])):
+                self._dormant.remove(dormant)
+                dormant.times_ns += track.times_ns
+                dormant.freqs_hz += track.freqs_hz
+                dormant.levels_db += track.levels_db
+                dormant.prominences_db += track.prominences_db
+                dormant.degraded |= track.degraded
+                dormant.missed = 0
+                return dormant
+        return track
+
+    def _expire_dormant(self, t_ns: int) -> list[Event]:
+        events: list[Event] = []
+        gap_ns = self.config.merge_gap_s * NS_PER_S
+        for dormant in list(self._dormant):
+            last = dormant.times_ns[-1]
+            if t_ns - last > gap_ns or not self._same_application(last, t_ns):
+                self._dormant.remove(dormant)
+                events += self._finish(dormant, "ended")
         return events
 
     def _extend(self, track: _Track, t_ns: int, peak: tuple, clipped: bool) -> None:
@@ -387,14 +506,18 @@ class SquealDetector:
     def _onset_ns(self, track: _Track) -> int:
         return track.times_ns[0]
 
-    def _confirm(self, track: _Track) -> list[Event]:
+    def _confirm(self, track: _Track) -> tuple[list[Event], _Track]:
+        """Confirm a track that lasted long enough: a new open event, or the continuation of a dormant one."""
         if self.config.require_brake and self.context is not None:
             braking = self.context.is_braking(self._onset_ns(track) - self._half_frame_ns(), track.times_ns[-1])
             if braking is False:
                 track.rejected = True
-                return []
+                return [], track
         track.confirmed = True
-        return [self._event(track, None)]
+        continued = self._merge(track)
+        if continued is not track:
+            return [], continued  # its event is still open: nothing new to announce
+        return [self._event(track, None)], track
 
     def _finish(self, track: _Track, reason: str) -> list[Event]:
         if not track.confirmed:
@@ -405,9 +528,12 @@ class SquealDetector:
 
     def _close_all(self, reason: str) -> list[Event]:
         events: list[Event] = []
+        for track in self._dormant:  # these ended before whatever stops the analysis now
+            events += self._finish(track, "ended")
         for track in self._tracks:
             events += self._finish(track, reason)
         self._tracks = []
+        self._dormant = []
         return events
 
     def _event(self, track: _Track, end_ns: int | None) -> Event:

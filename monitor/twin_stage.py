@@ -4,14 +4,19 @@ For every squeal event of a wheel it adds, when the event is confirmed, the
 twin's view of the operating point (squeal and hub–rim mode, amplification),
 and when the event closes:
 
-- measured twist from the hub tangential accelerometer (``twin.twist.band_twist``),
+- measured twist from the hub tangential accelerometer (``twin.twist.band_twist``):
+  the highest 0.1 s bin of the twist envelope, each bin taken as its median (the
+  amplitude the twist holds for half the bin, robust to noise peaks),
 - predicted twist from the caliper accelerometer through the twin's mode shape
   and hub response (the virtual sensor), evaluated along the event in 0.1 s bins
-  at the operating point of each bin,
+  at the operating point of each bin (bins with a steady brake pressure only, the
+  caliper amplitude of a bin its median envelope), the highest bin of the plateau,
 - their ratio as the twin's health check,
 - spoke stress and Miner damage (rainflow on the measured stress history, or the
   predicted amplitude's cycles when no hub accelerometer exists),
-- the wheel's cumulative damage, the remaining life at this squeal and a risk level.
+- the wheel's cumulative damage, the remaining life at this squeal and a risk level,
+- with a wheel geometry, its k_H next to the twin's (``k_h_geometry_over_twin``: a
+  cross-check of the twin's hub–rim stiffness).
 """
 
 from __future__ import annotations
@@ -39,6 +44,8 @@ KEEP_S = 1.0
 MAX_EVENT_BUFFER_S = 600.0
 PREDICTION_BIN_S = 0.1
 BAND_MARGIN_HZ = 20.0
+STEADY_PRESSURE_RELATIVE = 0.1  # a prediction bin needs a steady pressure: peak-to-peak within 10 % + 0.2 bar
+STEADY_PRESSURE_BAR = 0.2
 EDGE_S = 0.1  # twist is evaluated from event start − EDGE_S to end + EDGE_S, as the truth's damage window
 
 
@@ -101,6 +108,14 @@ class SignalBuffer:
             if i1 - i0 > 8:
                 out.append((seg.t0_ns + round(i0 * NS_PER_S / seg.rate), seg.rate, samples[i0:i1]))
         return out
+
+
+def _bins(values: np.ndarray, step: int) -> list[np.ndarray]:
+    """Consecutive bins of ``step`` samples (a last partial bin counts if at least half full, or if it is all)."""
+    bins = [values[i:i + step] for i in range(0, values.size, step)]
+    if len(bins) > 1 and bins[-1].size < step // 2:
+        bins.pop()
+    return bins
 
 
 class TwinStage:
@@ -217,6 +232,7 @@ class TwinStage:
             values.update(stress_amplitude_pa=None, damage=None)
         else:
             values["stress_per_rad_source"] = stress_source
+            values["stress_per_rad_pa"] = stress_per_rad
             values["stress_amplitude_pa"] = None if twist is None else stress_per_rad * twist
             if damage is None and twist is not None:
                 # no hub accelerometer: cycles of the predicted amplitude at the squeal frequency
@@ -234,6 +250,11 @@ class TwinStage:
                 values["remaining_life_h"] = life
                 values["risk_level"] = risk_level(self.wheel_damage_total, life)
         values["wheel_damage_total"] = self.wheel_damage_total
+        geometry = self.config.geometry
+        if geometry is not None:  # cross-check: the twin's hub–rim stiffness against the spoke geometry's
+            values["k_h_geometry_n_m_per_rad"] = geometry.k_h_n_m_per_rad
+            values["k_h_twin_n_m_per_rad"] = self.config.twin.k_h
+            values["k_h_geometry_over_twin"] = geometry.k_h_n_m_per_rad / self.config.twin.k_h
         if notes:
             values["twin_notes"] = notes
         return event.with_data("twin stage: twist, stress, damage", **values)
@@ -256,9 +277,9 @@ class TwinStage:
                                  t0_s=t0_ns / NS_PER_S)
             margin = min(round(0.05 * rate), history.envelope_rad.size // 4)
             inner = history.envelope_rad[margin:history.envelope_rad.size - margin]
-            if inner.size:
-                amplitude = max(amplitude, float(inner.max()))
             step = max(1, round(PREDICTION_BIN_S * rate))
+            if inner.size:
+                amplitude = max(amplitude, max(float(np.median(b)) for b in _bins(inner, step)))
             for i in range(0, history.envelope_rad.size, step):
                 track.append([(t0_ns + round(i * NS_PER_S / rate)) / NS_PER_S,
                               float(history.envelope_rad[i:i + step].max())])
@@ -271,6 +292,17 @@ class TwinStage:
             notes.append(f"hub accelerometer interrupted: twist from {len(pieces)} pieces")
         return amplitude, damage, cycles, track
 
+    def _unsteadiness(self, start_ns: int, end_ns: int) -> float:
+        """Brake pressure peak-to-peak over a bin in units of 10 % + 0.2 bar (≤ 1: one operating point fits it).
+
+        While the pressure ramps (application, release) the twin's hub gain changes steeply within a bin.
+        """
+        pressure = self.context.values("brake_pressure", start_ns, end_ns)
+        if pressure.size < 2:
+            return 0.0
+        return float(np.ptp(pressure)) / (STEADY_PRESSURE_RELATIVE * float(np.mean(np.abs(pressure)))
+                                          + STEADY_PRESSURE_BAR)
+
     def _predicted(self, event: Event, start: int, end: int, band: tuple[float, float],
                    notes: list[str]) -> float | None:
         pieces = self.caliper.extract(start, end)
@@ -278,7 +310,7 @@ class TwinStage:
             notes.append("no caliper accelerometer samples: no predicted twist")
             return None
         coordinate = 2 if self.config.caliper_accel_coordinate == "q4" else 3
-        bins: list[tuple[float, float]] = []  # (caliper amplitude, predicted twist) per bin
+        bins: list[tuple[float, float, float]] = []  # (caliper amplitude, predicted twist, unsteadiness) per bin
         cache: dict[tuple, float] = {}
         for t0_ns, rate, samples in pieces:
             if band[1] >= rate / 2:
@@ -288,8 +320,10 @@ class TwinStage:
             margin = min(round(0.05 * rate), acceleration_envelope.size // 4)
             for i in range(margin, acceleration_envelope.size - margin, step):
                 t_ns = t0_ns + round((i + step / 2) * NS_PER_S / rate)
-                if not event.start_ns <= t_ns <= event.end_ns:
+                if not start <= t_ns <= end:
                     continue
+                half_ns = round(step / 2 * NS_PER_S / rate)
+                unsteadiness = self._unsteadiness(t_ns - half_ns, t_ns + half_ns)
                 state = self._context_at(t_ns)
                 key = tuple(None if v is None else round(v, 2) for v in state)
                 if key not in cache:
@@ -305,11 +339,17 @@ class TwinStage:
                         cache[key] = per_displacement / omega**2
                 gain = cache[key]
                 if math.isfinite(gain):
-                    amplitude = float(acceleration_envelope[i:i + step].max())
-                    bins.append((amplitude, gain * amplitude))
+                    amplitude = float(np.median(acceleration_envelope[i:i + step]))
+                    bins.append((amplitude, gain * amplitude, unsteadiness))
         if not bins:
             return None
+        steadiest = min(u for _, _, u in bins)
+        if steadiest > 1.0:
+            notes.append("brake pressure never steady during the event: predicted twist from the steadiest 0.1 s")
+        bins = [b for b in bins if b[2] <= max(1.0, steadiest)]
         # the squeal's plateau: bins within 3 dB of the loudest (the onset and decay, at operating points
-        # still changing with the pressure, say little and can mislead near resonance)
-        loudest = max(a for a, _ in bins)
-        return float(np.quantile([q for a, q in bins if a >= loudest / math.sqrt(2)], 0.9))
+        # still changing with the pressure, say little and can mislead near resonance); the highest of
+        # them, as the measured twist is the highest bin (a squeal sweeping off the hub–rim mode twists
+        # most at one end of its plateau)
+        loudest = max(a for a, _, _ in bins)
+        return float(max(q for a, q, _ in bins if a >= loudest / math.sqrt(2)))

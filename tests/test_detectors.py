@@ -8,7 +8,7 @@ import scipy.signal as ss
 
 from detectors.context import BrakeContext
 from detectors.events import Event
-from detectors.hub_mode import HubModeConfig, HubModeIdentifier
+from detectors.hub_mode import HubModeConfig, HubModeEstimate, HubModeIdentifier
 from detectors.resonance import ResonanceDetector
 from detectors.squeal import DetectorConfigError, SquealDetector, configure
 from ingest.blocks import NS_PER_S, Gap, SampleBlock
@@ -229,3 +229,104 @@ def test_resonance_threshold_and_amplification():
     assert edge.distance_bandwidths == pytest.approx(2.0)
     assert edge.resonant
     assert not assess_resonance(1041.0, 1000.0, 0.01).resonant
+
+
+# ------------------------------------------------- transients, intermittent squeal
+def braking_context(seconds: float, applied: list[tuple[float, float]], pressure_bar: float = 20.0) -> BrakeContext:
+    t = np.arange(int(100 * seconds)) / 100.0
+    pressure = np.zeros(t.size)
+    for start, end in applied:
+        pressure[(t >= start) & (t < end)] = pressure_bar
+    context = BrakeContext("front")
+    context.feed(SampleBlock("front/brake_pressure", "bar", T0_NS, 100.0, pressure))
+    context.feed(SampleBlock("front/wheel_speed", "km/h", T0_NS, 100.0, np.full(t.size, 25.0)))
+    return context
+
+
+def test_an_impact_ringing_down_is_not_squeal_even_while_braking():
+    # the simulator's clipping impact: 3000 m/s² at 720 Hz decaying in 8 ms, saturating a ±2048 m/s² sensor;
+    # a track of it lasts about one window (80 ms) and used to pass a 60 ms minimum duration
+    t = np.arange(int(FS * 3)) / FS
+    ring = np.where(t >= 1.0, 3000.0 * np.exp(-(t - 1.0) / 8e-3) * np.sin(2 * np.pi * 720.0 * (t - 1.0) + 0.5), 0.0)
+    x = np.random.default_rng(8).normal(0, 0.3, t.size) + ring
+    x = np.round(np.clip(x, -2048, 2047.9375) / 0.0625) * 0.0625
+    context = braking_context(3.0, [(0.0, 3.0)])
+    assert run(SquealDetector(CHANNEL, configure("bicycle"), context), blocks(x, 1024)) == []
+
+
+def test_a_squeal_that_drops_out_within_one_application_stays_one_event():
+    t = np.arange(int(FS * 5)) / FS
+    x = np.random.default_rng(9).normal(0, 1, t.size) + tone(t, 1600.0, 30, 1.0, 2.0) + tone(t, 1600.0, 30, 2.5, 3.5)
+    events = run(SquealDetector(CHANNEL, configure("bicycle"), braking_context(5.0, [(0.5, 4.0)])), blocks(x, 1024))
+    opened = [e for e in events if e.is_open]
+    ended = closed(events)
+    assert len(opened) == 1 and len(ended) == 1
+    assert ended[0].data["index"] == opened[0].data["index"]
+    assert (ended[0].start_ns - T0_NS) / NS_PER_S == pytest.approx(1.0, abs=0.04)
+    assert (ended[0].end_ns - T0_NS) / NS_PER_S == pytest.approx(3.5, abs=0.1)
+    # released in between: two applications, two events (each announced and closed)
+    events = run(SquealDetector(CHANNEL, configure("bicycle"), braking_context(5.0, [(0.5, 2.1), (2.4, 4.0)])),
+                 blocks(x, 1024))
+    assert len([e for e in events if e.is_open]) == 2 and len(closed(events)) == 2
+    # and never across a gap longer than merge_gap_s, nor with merging off
+    assert len(closed(run(SquealDetector(CHANNEL, configure("bicycle", merge_gap_s=0.3),
+                                         braking_context(5.0, [(0.5, 4.0)])), blocks(x, 1024)))) == 2
+    assert len(closed(run(SquealDetector(CHANNEL, configure("bicycle", merge_gap_s=0.0),
+                                         braking_context(5.0, [(0.5, 4.0)])), blocks(x, 1024)))) == 2
+
+
+@pytest.mark.parametrize("size", [1024, 4096, 10**7])
+def test_every_announced_event_is_closed_and_batching_changes_nothing(two_tones, size):
+    reference = run(SquealDetector(CHANNEL, configure("bicycle")), blocks(two_tones, 1024))
+    events = run(SquealDetector(CHANNEL, configure("bicycle")), blocks(two_tones, size))
+    assert {e.data["index"] for e in events if e.is_open} == {e.data["index"] for e in closed(events)}
+    assert [(e.start_ns, e.end_ns, e.data["frequency_hz"]) for e in closed(events)] == \
+        [(e.start_ns, e.end_ns, e.data["frequency_hz"]) for e in closed(reference)]
+
+
+# ---------------------------------------------------- hub mode: robustness, reference
+def test_an_impact_in_the_quiet_data_does_not_pull_the_hub_mode():
+    x = _hub_response(8.0, 1694.3, 0.01, seed=12) * 0.12  # 0.6 m/s² rms: a slow road
+    t = np.arange(x.size) / FS
+    at = 4.0  # an impact ringing at 1812 Hz, 95 m/s², 5 ms (as in the simulator)
+    x += np.where(t >= at, 95.0 * np.exp(-(t - at) / 5e-3) * np.sin(2 * np.pi * 1812.0 * (t - at)), 0.0)
+    events = run_identifier(HubModeIdentifier("front/hub_accel", HubModeConfig(max_quiet_s=10.0)), x)
+    modes = [e for e in events if e.kind == "hub_mode"]
+    assert len(modes) == 1
+    assert modes[0].data["frequency_hz"] == pytest.approx(1694.3, rel=0.005)
+
+
+def test_short_quiet_stretches_between_applications_are_gathered():
+    # a brake matrix: 2 s quiet, 3 s braking, repeated; never 3 s of quiet in one piece
+    x = _hub_response(20.0, 1694.3, 0.01, seed=13)
+    context = BrakeContext("front")
+    t = np.arange(2000) / 100.0
+    context.feed(SampleBlock("front/brake_pressure", "bar", T0_NS, 100.0, np.where((t % 5.0) >= 2.0, 20.0, 0.0)))
+    identifier = HubModeIdentifier("front/hub_accel", HubModeConfig(), context)
+    modes = [e for e in run_identifier(identifier, x) if e.kind == "hub_mode"]
+    assert len(modes) >= 2
+    for event in modes:
+        assert event.data["frequency_hz"] == pytest.approx(1694.3, rel=0.01)
+        assert 3.0 <= event.data["quiet_s"] < event.data["span_s"]
+    # without the gathering window nothing would be identified
+    lonely = HubModeIdentifier("front/hub_accel", HubModeConfig(max_span_s=2.0), context)
+    assert not [e for e in run_identifier(lonely, x) if e.kind == "hub_mode"]
+
+
+def test_resonance_takes_the_median_of_recent_estimates_and_restarts_after_a_drift():
+    identifier = HubModeIdentifier("front/hub_accel", HubModeConfig(reference_estimates=3))
+    identifier._setup(FS)
+    estimate = HubModeEstimate
+    for f, zeta in ((1694.0, 0.0100), (1695.0, 0.0094), (1693.0, 0.0110), (1694.5, 0.0098)):
+        identifier._report(estimate(f, 0.5, zeta, 0.0005, T0_NS, T0_NS + NS_PER_S, 30))
+    frequency, damping, count = identifier.reference
+    assert count == 3
+    assert frequency == pytest.approx(1694.5)  # median of the last three: 1695, 1693, 1694.5
+    assert damping == pytest.approx(0.0098)
+    drift = identifier._report(estimate(1610.0, 0.5, 0.01, 0.0005, T0_NS, T0_NS + NS_PER_S, 30))
+    assert [e.kind for e in drift] == ["hub_mode", "hub_mode_drift"]
+    assert identifier.reference == (1610.0, 0.01, 1)  # the wheel changed: the old estimates no longer count
+    squeal = Event("squeal", "front", T0_NS, T0_NS + NS_PER_S, CHANNEL, {"frequency_hz": 1612.0})
+    assessed = ResonanceDetector(modal_analysis(preset("bicycle")).hub_mode, identifier).assess(squeal)
+    assert assessed.data["hub_frequency_hz"] == 1610.0 and assessed.data["hub_estimates"] == 1
+    assert assessed.data["resonant"] is True

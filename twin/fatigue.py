@@ -51,7 +51,7 @@ class SNCurve:
         """N(σ_a) for fully reversed amplitudes (inf below a hard endurance limit)."""
         sigma = np.asarray(amplitude_pa, dtype=float)
         ratio = np.maximum(sigma, 0.0) / self.endurance_amplitude_pa
-        with np.errstate(divide="ignore"):
+        with np.errstate(divide="ignore", over="ignore"):  # no stress: infinite life
             above = self.knee_cycles * ratio ** (-self.slope)
             if self.slope_after_knee is None:
                 below = np.full_like(ratio, np.inf)
@@ -63,7 +63,8 @@ class SNCurve:
         """Miner's sum Σ n_i / N_i over cycles of given amplitude, mean and count."""
         equivalent = self.goodman_amplitude(amplitude_pa, mean_pa)
         n = np.asarray(counts, dtype=float)
-        return float(np.sum(n / self.cycles_to_failure(equivalent)))
+        with np.errstate(divide="ignore"):  # a mean stress at the ultimate strength: fails at once (inf)
+            return float(np.sum(n / self.cycles_to_failure(equivalent)))
 
     def as_dict(self) -> dict[str, float | None]:
         return asdict(self)
@@ -77,7 +78,7 @@ def turning_points(history: ArrayLike) -> NDArray:
     """
     x = np.asarray(history, dtype=float)
     if x.size < 3:
-        return x.copy()
+        return x[:1].copy() if x.size == 2 and x[0] == x[1] else x.copy()
     step = np.diff(x)
     moving = step != 0
     if not moving.all():  # collapse plateaus
@@ -110,8 +111,12 @@ def rainflow_cycles(stress_pa: ArrayLike) -> CycleCount:
     closed cycle when it is no larger than a–b and c–d; b and c are then removed.
     Non-overlapping closures are removed together, pass after pass, until none
     is left; the residue counts as half cycles. Closure is order-independent,
-    so this gives the cycles of the ASTM three-point algorithm (checked against
-    the ``rainflow`` package in the tests).
+    so this gives the cycles of the ASTM three-point algorithm up to
+    bookkeeping: where ASTM counts a range through the history's first point as
+    a half cycle and later meets the same range and mean again as another half,
+    this counts one full cycle. The count of every (range, mean), hence the
+    damage, is the same (checked against the ``rainflow`` package in
+    tests/test_fatigue.py).
     """
     y = turning_points(stress_pa)
     full_ranges: list[NDArray] = []

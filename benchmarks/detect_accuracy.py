@@ -1,0 +1,64 @@
+"""Detector accuracy on fresh simulated drives (issue 5), printed.
+
+    python benchmarks/detect_accuracy.py            # six demo drives, the whole J2521 matrix (680 s), 300 s of
+                                                    # another, three no-squeal drives (≈ 70 s on 2 cores)
+    python benchmarks/detect_accuracy.py --quick    # the tests' drives (≈ 15 s)
+    python benchmarks/detect_accuracy.py --json
+
+Every drive is simulated afresh (seeds other than the shipped recordings', scenario defaults: every disturbance
+on, 25.6 kHz), run through the whole pipeline and scored against its ground truth by ``tests/accuracy.py``:
+event recall and precision, frequency and onset error, resonance flag, squeal on the no-squeal drives,
+hub–rim frequency. Exit status 1 if an aim is missed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+# benchmarks/ holds scripts named like packages (ingest.py): never import from the script's directory
+_HERE = Path(__file__).resolve().parent
+sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != _HERE]
+sys.path.insert(0, str(_HERE.parent / "tests"))  # the scoring module, shared with the tests
+
+import accuracy  # noqa: E402
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="the tests' drives only")
+    parser.add_argument("--json", action="store_true")
+    args = parser.parse_args()
+    plan = accuracy.TEST_DRIVES if args.quick else accuracy.BENCHMARK_DRIVES
+    started = time.perf_counter()
+
+    def progress(score: accuracy.DriveScore) -> None:
+        if not args.json:
+            print(f"  {score.drive.name}: {score.drive.duration_s:.0f} s scored in {score.wall_s:.1f} s "
+                  f"(pipeline); {time.perf_counter() - started:.0f} s so far", file=sys.stderr)
+
+    summary = accuracy.score_drives(plan, whole_drive_damage=False, progress=progress)
+    figures = summary.detector_figures()
+    misses = summary.misses(figures)
+    if args.json:
+        print(json.dumps({
+            "figures": figures, "aims": {k: accuracy.AIMS[k] for k in figures}, "missed": misses,
+            "drives": [{"drive": d.drive.name, "seconds": d.drive.duration_s, "truth_events": len(d.events),
+                        "matched": sum(e.matched for e in d.events), "detections": d.detections,
+                        "hub_frequency_hz": d.hub_frequency_hz, "truth_hub_frequency_hz": d.truth_hub_frequency_hz}
+                       for d in summary.drives],
+            "events": [{"drive": e.drive, "truth_id": e.truth_id, "matched": e.matched,
+                        "frequency_error_relative": e.frequency_error_relative, "onset_error_s": e.onset_error_s,
+                        "resonance_right": e.resonance_right} for e in summary.events],
+        }, indent=1))
+    else:
+        print(summary.detector_report())
+        print(f"({time.perf_counter() - started:.0f} s)")
+    return 1 if misses else 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,210 @@
+"""Wheel configuration for the twin stage: geometry or calibration, missing values, bad input, short events."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from detectors.context import BrakeContext
+from detectors.events import Event
+from ingest.blocks import NS_PER_S, Gap, SampleBlock
+from monitor.errors import InputError, UsageError
+from monitor.twin_stage import TwinStage
+from monitor.wheel_config import WheelConfig, wheel_config
+from twin import modal_analysis
+from twin.fatigue import SNCurve
+from twin.operating_point import operating_point
+from twin.wheel import WheelGeometry
+
+FS = 25600.0
+T0_NS = 1_780_300_800 * NS_PER_S
+F_SQUEAL = 1694.0
+TWIST = 1.0e-3  # rad
+RADIUS = 0.008
+GEOMETRY_KEYS = ("spoke_count", "crossings", "rim_radius_m", "flange_radius_m", "flange_offset_m",
+                 "spoke_diameter_m", "youngs_modulus_pa", "spoke_tension_n")
+
+
+def ns(t_s: float) -> int:
+    return T0_NS + round(t_s * NS_PER_S)
+
+
+def caliper_per_twist(config: WheelConfig) -> float:
+    """Caliper acceleration amplitude that the twin says goes with TWIST (its virtual-sensor gain)."""
+    params = operating_point(config.twin, config.installation, 20.0, 40.0, 21.0)
+    modal = modal_analysis(params, config.hub_row)
+    response = modal.hub_response(modal.critical_mode)
+    return modal.critical_mode.angular_frequency_rad_per_s ** 2 / abs(response.q_h_per_unit_q4)
+
+
+def stream(config: WheelConfig, seconds: float = 4.0, hub_from_s: float = 0.0,
+           hub_to_s: float | None = None) -> list[SampleBlock | Gap]:
+    """A squeal from 1 to 3 s twisting the hub by TWIST; pressure, speed and temperature held; in time order."""
+    items: list[SampleBlock | Gap] = []
+    for role, unit, value in (("brake_pressure", "bar", 20.0), ("wheel_speed", "km/h", 40.0),
+                              ("disc_temperature", "degC", 21.0)):
+        items.append(SampleBlock(f"front/{role}", unit, T0_NS, 100.0, np.full(int(100 * seconds), value)))
+    t = np.arange(int(FS * seconds)) / FS
+    gate = (t >= 1.0) & (t < 3.0)
+    q = TWIST * gate * np.sin(2 * np.pi * F_SQUEAL * t)
+    hub = -RADIUS * (2 * np.pi * F_SQUEAL) ** 2 * q + np.random.default_rng(1).normal(0, 0.2, t.size)
+    caliper = TWIST * caliper_per_twist(config) * gate * np.sin(2 * np.pi * F_SQUEAL * t + 0.3)
+    first = int(hub_from_s * FS)
+    last = t.size if hub_to_s is None else int(hub_to_s * FS)
+    if first:
+        items.append(Gap("front/hub_accel", T0_NS, ns(first / FS), "not recorded"))
+    for i in range(0, t.size, 1024):
+        items.append(SampleBlock("front/caliper_accel", "m/s^2", ns(i / FS), FS, caliper[i:i + 1024], i // 1024))
+        if i + 1024 > first and i < last:
+            a, b = max(i, first), min(i + 1024, last)
+            items.append(SampleBlock("front/hub_accel", "m/s^2", ns(a / FS), FS, hub[a:b], i // 1024))
+    return items
+
+
+def squeal_event(start_s: float = 1.0) -> Event:
+    return Event("squeal", "front", ns(start_s), None, "front/caliper_accel", {
+        "index": 0, "frequency_hz": F_SQUEAL, "frequency_min_hz": F_SQUEAL - 1, "frequency_max_hz": F_SQUEAL + 1,
+        "pressure_mean_bar": 20.0, "speed_mean_kmh": 40.0, "temperature_mean_c": 21.0})
+
+
+def closed_event(config: WheelConfig, start_s: float = 1.0, end_s: float = 3.0, **feed: float) -> dict:
+    """The twin stage's view of a squeal event, fed in stream order as the pipeline does."""
+    context = BrakeContext("front")
+    stage = TwinStage(config, context)
+    opened = None
+    for item in stream(config, **feed):
+        context.feed(item)
+        stage.feed(item)
+        if opened is None and isinstance(item, SampleBlock) and item.end_ns >= ns(start_s + 0.15):
+            opened = stage.on_open(squeal_event(start_s))  # confirmed a little after its start
+    return dict(stage.on_close(opened.closed(ns(end_s))).data)
+
+
+def with_geometry(**config: object) -> WheelConfig:
+    return wheel_config("front", {"hub_accel_radius_m": repr(RADIUS),
+                                  "geometry": json.dumps(WheelGeometry().as_dict())}, dict(config))
+
+
+# ------------------------------------------------------------------- geometry
+def test_missing_geometry_gives_twist_but_no_damage_and_names_the_missing_values():
+    config = wheel_config("front", {"hub_accel_radius_m": repr(RADIUS)})
+    assert config.geometry is None
+    stress, source = config.stress_per_rad
+    assert stress is None
+    for key in (*GEOMETRY_KEYS, "stress_per_rad_pa"):
+        assert key in source
+    data = closed_event(config)
+    assert data["twist_measured_rad"] == pytest.approx(TWIST, rel=0.02)
+    assert data["damage"] is None
+    assert data["stress_amplitude_pa"] is None
+    assert "risk_level" not in data
+    note = " ".join(data["twin_notes"])
+    assert "no stress or damage" in note
+    for key in (*GEOMETRY_KEYS, "stress_per_rad_pa"):
+        assert key in note
+    assert "k_h_geometry_n_m_per_rad" not in data
+
+
+def test_geometry_gives_stress_damage_and_the_k_h_cross_check():
+    config = with_geometry()
+    data = closed_event(config)
+    geometry = WheelGeometry()
+    assert data["twist_measured_rad"] == pytest.approx(TWIST, rel=0.02)
+    assert data["twist_predicted_rad"] == pytest.approx(TWIST, rel=0.02)
+    assert data["twin_health"] == "ok"
+    assert data["stress_per_rad_source"] == "wheel geometry"
+    assert data["stress_per_rad_pa"] == pytest.approx(geometry.stress_per_rad_pa)
+    assert data["stress_amplitude_pa"] == pytest.approx(geometry.stress_per_rad_pa * data["twist_measured_rad"])
+    assert data["damage"] > 0
+    assert data["damage_method"].startswith("rainflow")
+    assert data["cycles"] == pytest.approx(F_SQUEAL * 2.2, rel=0.05)  # the event ± 0.1 s
+    assert data["k_h_geometry_n_m_per_rad"] == pytest.approx(geometry.k_h_n_m_per_rad)
+    assert data["k_h_twin_n_m_per_rad"] == pytest.approx(config.twin.k_h)
+    assert data["k_h_geometry_over_twin"] == pytest.approx(geometry.k_h_n_m_per_rad / config.twin.k_h)
+    assert 0.99 < data["k_h_geometry_over_twin"] < 1.01  # the bicycle twin's k_H is this wheel's
+
+
+def test_a_strain_gauge_calibration_overrides_the_geometry():
+    geometry_based = closed_event(with_geometry())
+    factor = 2.0 * WheelGeometry().stress_per_rad_pa
+    calibrated = closed_event(with_geometry(stress_per_rad_pa=factor))
+    assert calibrated["stress_per_rad_source"] == "strain-gauge calibration"
+    assert calibrated["stress_per_rad_pa"] == factor
+    assert calibrated["twist_measured_rad"] == pytest.approx(geometry_based["twist_measured_rad"], rel=1e-12)
+    assert calibrated["stress_amplitude_pa"] == pytest.approx(2.0 * geometry_based["stress_amplitude_pa"], rel=1e-12)
+    assert calibrated["damage"] > 10 * geometry_based["damage"]  # Basquin slope 5: stress × 2 is damage × ≥ 2⁵
+    # a calibration alone (no geometry) is enough for damage; the preload then defaults to 0
+    alone = wheel_config("front", {"hub_accel_radius_m": repr(RADIUS)}, {"stress_per_rad_pa": factor})
+    assert alone.geometry is None and alone.preload_pa == 0.0
+    assert closed_event(alone)["damage"] > 0
+
+
+def test_the_sn_curve_is_configurable_and_its_defaults_are_used_otherwise():
+    assert with_geometry().sn_curve == SNCurve()
+    harder = with_geometry(sn_curve={"endurance_amplitude_pa": 120e6, "slope_after_knee": 12.0})
+    assert harder.sn_curve.endurance_amplitude_pa == 120e6
+    assert harder.sources["sn_curve"] == "config"
+    assert closed_event(harder)["damage"] < closed_event(with_geometry())["damage"]
+
+
+# ------------------------------------------------------------------ bad input
+@pytest.mark.parametrize("radius", [0, 0.0, -0.008])
+def test_a_hub_accelerometer_radius_of_zero_is_refused_clearly(radius):
+    with pytest.raises(UsageError, match=r"hub_accel_radius_m must be > 0 m \(the hub accelerometer sits off"):
+        wheel_config("front", config={"hub_accel_radius_m": radius})
+    with pytest.raises(UsageError, match="hub_accel_radius_m must be > 0 m"):
+        wheel_config("front", {"hub_accel_radius_m": repr(float(radius))})
+
+
+def test_a_radius_that_is_not_a_number_is_named():
+    with pytest.raises(InputError, match="'hub_accel_radius_m' = 'eight mm' is not valid"):
+        wheel_config("front", {"hub_accel_radius_m": "eight mm"})
+
+
+def test_unknown_keys_are_listed_with_the_valid_ones():
+    with pytest.raises(UsageError) as top:
+        wheel_config("front", config={"spokes": 32, "hub_accel_radius_m": 0.008})
+    assert "unknown key(s) spokes" in str(top.value)
+    for valid in ("geometry", "hub_accel_radius_m", "stress_per_rad_pa", "sn_curve"):
+        assert valid in str(top.value)
+    with pytest.raises(UsageError) as geometry:
+        wheel_config("front", config={"geometry": {"spoke_number": 32}})
+    assert "unknown key(s) spoke_number" in str(geometry.value)
+    for valid in GEOMETRY_KEYS:
+        assert valid in str(geometry.value)
+    with pytest.raises(UsageError, match=r"unknown key.*endurance.*valid: endurance_amplitude_pa"):
+        wheel_config("front", config={"sn_curve": {"endurance": 60e6}})
+    with pytest.raises(UsageError, match=r"metadata squealguard.wheel.front 'geometry'.*unknown key.*rims"):
+        wheel_config("front", {"geometry": json.dumps({"rims": 1})})
+
+
+def test_impossible_geometry_values_are_refused_with_the_reason():
+    with pytest.raises(UsageError, match="radial spokes carry no twist"):
+        wheel_config("front", config={"geometry": {"crossings": 0}})
+    with pytest.raises(UsageError, match=r"spoke_diameter_m.*must be > 0"):
+        wheel_config("front", config={"geometry": {"spoke_diameter_m": 0.0}})
+    with pytest.raises(InputError, match="'geometry' is not valid JSON"):
+        wheel_config("front", {"geometry": "{spoke_count: 32"})
+
+
+def test_an_event_with_too_few_hub_samples_to_count_a_cycle_does_no_damage():
+    # the hub accelerometer recorded only 12 samples (< 1 squeal period at 25.6 kHz ≈ 15 samples)
+    data = closed_event(with_geometry(), hub_from_s=2.0, hub_to_s=2.0 + 12 / FS)
+    full = closed_event(with_geometry())
+    assert data["cycles"] <= 1.5  # half cycles at most, where the event has ≈ 3700
+    assert data["damage"] < 1e-3 * full["damage"]
+    assert math.isfinite(data["twist_measured_rad"])
+    assert data["twist_predicted_rad"] > 0  # the caliper still predicts the twist
+    assert math.isfinite(data["wheel_damage_total"])
+
+
+def test_an_event_without_hub_samples_falls_back_to_the_predicted_twist():
+    data = closed_event(with_geometry(), hub_from_s=3.9)
+    assert data["twist_measured_rad"] is None
+    assert data["damage_method"].startswith("predicted amplitude")
+    assert data["stress_amplitude_pa"] == pytest.approx(WheelGeometry().stress_per_rad_pa
+                                                        * data["twist_predicted_rad"])
+    assert any("no hub accelerometer samples" in note for note in data["twin_notes"])
