@@ -62,6 +62,22 @@ CREATE INDEX IF NOT EXISTS events_by_wheel ON events (wheel_id, start_ns);
 CREATE INDEX IF NOT EXISTS events_by_recording ON events (recording_id, start_ns);
 """
 
+#: Per recording and wheel: how many brake applications the run saw (the denominator of the noise
+#: occurrence in ``squealguard report``), how much data it read and from when (the recording's first
+#: timestamp, ns since the epoch). Written by ``squealguard batch``. Added without a schema version
+#: change: created when first written (``CREATE TABLE IF NOT EXISTS``), absent in older stores.
+_STATS_SCHEMA = """
+CREATE TABLE IF NOT EXISTS recording_stats (
+    recording_id TEXT NOT NULL REFERENCES recordings(recording_id),
+    wheel TEXT NOT NULL,
+    wheel_id TEXT,
+    brake_applications INTEGER NOT NULL,
+    data_seconds REAL,
+    start_ns INTEGER,
+    PRIMARY KEY (recording_id, wheel)
+)
+"""
+
 
 class StoreError(InputError):
     """The event store cannot be used (locked, corrupt, not a store)."""
@@ -103,6 +119,7 @@ class RecordingRow:
     started_utc: str
     finished_utc: str | None
     events: int
+    vehicle: str | None = None
 
 
 class EventStore:
@@ -123,7 +140,7 @@ class EventStore:
                 raise StoreError(f"{self.path}: cannot switch the store to WAL mode (got {mode})")
             self._db.execute("PRAGMA synchronous = FULL")
             if not exists:
-                self._db.executescript(_SCHEMA)
+                self._db.executescript(_SCHEMA + _STATS_SCHEMA + ";")
                 with self._transaction():
                     self._db.execute("INSERT OR IGNORE INTO meta VALUES ('schema_version', ?)",
                                      (str(SCHEMA_VERSION),))
@@ -203,7 +220,35 @@ class EventStore:
             self._db.execute("UPDATE recordings SET status = ?, detail = ?, finished_utc = ? WHERE recording_id = ?",
                              ("partial" if partial else "complete", detail, _now(), recording_id))
 
+    def write_recording_stats(self, recording_id: str, wheels: dict[str, tuple[str | None, int]],
+                              data_seconds: float | None = None, start_ns: int | None = None) -> None:
+        """Brake applications per wheel of a recording's run: {wheel: (wheel id, applications)}.
+
+        Replaces what an earlier run of the recording stored (``recording_stats``, created if missing).
+        """
+        with self._transaction():
+            self._db.execute(_STATS_SCHEMA)
+            self._db.execute("DELETE FROM recording_stats WHERE recording_id = ?", (recording_id,))
+            self._db.executemany(
+                "INSERT INTO recording_stats (recording_id, wheel, wheel_id, brake_applications, data_seconds, "
+                "start_ns) VALUES (?, ?, ?, ?, ?, ?)",
+                [(recording_id, wheel, wheel_id, int(count), data_seconds, start_ns)
+                 for wheel, (wheel_id, count) in sorted(wheels.items())])
+
     # -- reading -------------------------------------------------------------
+    def recording_stats(self) -> list[dict[str, Any]]:
+        """Rows of ``recording_stats`` (recording_id, wheel, wheel_id, brake_applications, data_seconds, start_ns).
+
+        Empty for a store that has none (runs of ``replay`` do not write them, ``batch`` does).
+        """
+        exists = self._db.execute(
+            "SELECT 1 FROM sqlite_master WHERE type = 'table' AND name = 'recording_stats'").fetchone()
+        if not exists:
+            return []
+        keys = ("recording_id", "wheel", "wheel_id", "brake_applications", "data_seconds", "start_ns")
+        rows = self._db.execute(f"SELECT {', '.join(keys)} FROM recording_stats ORDER BY recording_id, wheel")
+        return [dict(zip(keys, row, strict=True)) for row in rows]
+
     def recording(self, recording_id: str) -> RecordingRow | None:
         rows = [r for r in self.recordings() if r.recording_id == recording_id]
         return rows[0] if rows else None
@@ -211,7 +256,7 @@ class EventStore:
     def recordings(self) -> list[RecordingRow]:
         rows = self._db.execute(
             "SELECT r.recording_id, r.path, r.status, r.detail, r.started_utc, r.finished_utc, "
-            "(SELECT COUNT(*) FROM events e WHERE e.recording_id = r.recording_id) "
+            "(SELECT COUNT(*) FROM events e WHERE e.recording_id = r.recording_id), r.vehicle "
             "FROM recordings r ORDER BY r.started_utc").fetchall()
         return [RecordingRow(*row) for row in rows]
 
@@ -231,6 +276,15 @@ class EventStore:
             event = json.loads(payload)
             event.update(recording_id=rid, recording_status=status, wheel_id=wid)
             out.append(event)
+        return out
+
+    def event_recordings(self, event_ids: list[str]) -> dict[str, str]:
+        """Event id → recording id of the stored events among ``event_ids`` (to spot id collisions)."""
+        out: dict[str, str] = {}
+        for i in range(0, len(event_ids), 500):
+            part = event_ids[i:i + 500]
+            query = f"SELECT event_id, recording_id FROM events WHERE event_id IN ({', '.join('?' * len(part))})"
+            out.update(dict(self._db.execute(query, part).fetchall()))
         return out
 
     def wheel_damage(self, wheel_id: str, excluding_recording: str | None = None) -> float:

@@ -1,0 +1,273 @@
+"""``squealguard batch``: a LocalCluster gives the same store as the serial path and as replaying
+one recording after the other; damaged recordings are reported by name; a rerun does nothing new."""
+
+from __future__ import annotations
+
+import json
+import pickle
+import re
+import sqlite3
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from detectors.events import Event
+from monitor.batch import (
+    BatchOptions,
+    expand_recordings,
+    patch_cumulative_damage,
+    replay_recording,
+    run_batch,
+)
+from monitor.cli import main
+from monitor.service import REPO_RECORDINGS
+from monitor.store import EventStore, fingerprint
+
+distributed = pytest.importorskip("distributed", reason="the dask extra is not installed")
+
+DEMO = REPO_RECORDINGS.parent / "monitor" / "simulate" / "scenarios" / "demo.toml"
+DURATION_S = "45"  # five brake applications of the demo drive, three of them with squeal
+TIMEOUT_S = 180.0
+
+
+def simulate_drive(out: Path, seed: int, day: int, vehicle: str | None = None) -> Path:
+    """``squealguard simulate --scenario demo`` with its own start time (and vehicle).
+
+    The demo scenario fixes its start time; drives with the same start time would give events
+    with the same ids (wheel, channel, detection time), so each drive here starts on another day.
+    """
+    text = re.sub(r"(?m)^start_time = .*$", f"start_time = 2026-06-{day:02d}T08:00:00Z", DEMO.read_text())
+    if vehicle:
+        text = re.sub(r'(?m)^vehicle_id = .*$', f'vehicle_id = "{vehicle}"', text)
+    scenario = out.with_suffix(".scenario.toml")
+    scenario.write_text(text)
+    code = main(["simulate", "--scenario", str(scenario), "--duration", DURATION_S, "--sample-rate", "25600",
+                 "--seed", str(seed), "--out", str(out), "--force"])
+    assert code == 0
+    scenario.unlink()
+    return out
+
+
+@pytest.fixture(scope="session")
+def drives(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    """Four good drives, one truncated in the middle of a chunk (partial), one not a recording (failed)."""
+    folder = tmp_path_factory.mktemp("drives")
+    good = {f"drive{k}": simulate_drive(folder / f"drive{k}.mcap", seed=k, day=k) for k in range(1, 5)}
+    whole = simulate_drive(folder / "whole5.mcap", seed=5, day=5)
+    cut = folder / "drive5_truncated.mcap"
+    data = whole.read_bytes()
+    cut.write_bytes(data[: int(len(data) * 0.45)])
+    whole.unlink()
+    garbage = folder / "drive6_garbage.mcap"
+    garbage.write_bytes(bytes(range(256)) * 16)
+    (folder / "drive1.truth.json").write_text("{}")  # not a recording: a directory listing leaves it out
+    return {**good, "truncated": cut, "garbage": garbage, "folder": folder}
+
+
+def dump(path: Path) -> dict[str, list[tuple]]:
+    """Store content without the times and process ids of the run."""
+    db = sqlite3.connect(f"file:{path}?mode=ro", uri=True)
+    try:
+        return {
+            "recordings": db.execute("SELECT recording_id, path, size_bytes, vehicle, status, detail FROM recordings "
+                                     "ORDER BY recording_id").fetchall(),
+            "events": db.execute("SELECT event_id, recording_id, kind, wheel, wheel_id, start_ns, end_ns, resonant, "
+                                 "damage, payload FROM events ORDER BY event_id").fetchall(),
+            "stats": db.execute("SELECT * FROM recording_stats ORDER BY recording_id, wheel").fetchall(),
+        }
+    finally:
+        db.close()
+
+
+@pytest.fixture(scope="module")
+def recordings(drives: dict[str, Path]) -> list[Path]:
+    return expand_recordings([drives["folder"]])
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    """A LocalCluster of two single-threaded worker processes on 127.0.0.1, closed at the end."""
+    from distributed import Client, LocalCluster
+
+    local = LocalCluster(host="127.0.0.1", n_workers=2, threads_per_worker=1, processes=True,
+                         dashboard_address=None, scheduler_kwargs={"dashboard_address": "127.0.0.1:0"})
+    try:
+        client = Client(local, timeout=30)
+        try:
+            yield client
+        finally:
+            client.close()
+    finally:
+        local.close()
+
+
+@pytest.fixture(scope="module")
+def serial(recordings: list[Path], tmp_path_factory: pytest.TempPathFactory):
+    path = tmp_path_factory.mktemp("serial") / "store.db"
+    with EventStore(path) as store:
+        result = run_batch(recordings, store)
+    return path, result
+
+
+@pytest.fixture(scope="module")
+def parallel(recordings: list[Path], cluster, tmp_path_factory: pytest.TempPathFactory):
+    path = tmp_path_factory.mktemp("parallel") / "store.db"
+    with EventStore(path) as store:
+        result = run_batch(recordings, store, client=cluster, timeout_s=TIMEOUT_S)
+    return path, result
+
+
+def test_directory_listing_takes_recordings_only(drives, recordings) -> None:
+    assert [p.name for p in recordings] == ["drive1.mcap", "drive2.mcap", "drive3.mcap", "drive4.mcap",
+                                            "drive5_truncated.mcap", "drive6_garbage.mcap"]
+
+
+def test_local_cluster_gives_exactly_the_serial_store(serial, parallel) -> None:
+    (serial_path, serial_result), (parallel_path, parallel_result) = serial, parallel
+    assert len({o.worker for o in parallel_result.processed if o.worker}) == 2, "both workers took part"
+    a, b = dump(serial_path), dump(parallel_path)
+    assert len(a["events"]) >= 12 and len(a["stats"]) == 5
+    assert a == b
+    with EventStore(serial_path) as s, EventStore(parallel_path) as p:
+        assert s.wheels() == p.wheels()
+        assert s.wheel_damage("front") == p.wheel_damage("front") > 0
+    assert [o.as_dict() for o in serial_result.outcomes] == [
+        {**o.as_dict(), "worker": s.worker, "wall_seconds": s.wall_seconds, "cpu_seconds": s.cpu_seconds}
+        for o, s in zip(parallel_result.outcomes, serial_result.outcomes, strict=True)]
+
+
+def test_cumulative_damage_runs_on_across_the_batch(serial) -> None:
+    path, _ = serial
+    with EventStore(path) as store:
+        squeal = [e for e in store.events(wheel_id="front", kind="squeal") if e["data"].get("damage") is not None]
+        total = store.wheel_damage("front")
+    running = 0.0
+    for e in squeal:  # path order is time order here: the running total grows event by event
+        running += e["data"]["damage"]
+        assert e["data"]["wheel_damage_total"] == pytest.approx(running, rel=1e-12)
+        assert e["data"]["risk_level"] in ("low", "elevated", "high", "critical")
+    assert running == pytest.approx(total, rel=1e-12)
+
+
+def test_batch_stores_what_replaying_one_after_the_other_stores(serial, recordings, tmp_path, capsys) -> None:
+    path, _ = serial
+    store = tmp_path / "replayed.db"
+    for recording in recordings[:-1]:  # the garbage file is no recording: replay refuses it (exit code 2)
+        assert main(["replay", str(recording), "--store", str(store), "--no-zenoh", "--json"]) in (0, 1)
+    capsys.readouterr()
+    batch, replayed = dump(path), dump(store)
+    assert batch["events"] == replayed["events"]  # payloads with wheel_damage_total and risk_level included
+    assert [r[:2] + r[3:] for r in batch["recordings"]] == [r[:2] + r[3:] for r in replayed["recordings"]]
+
+
+def test_damaged_recordings_are_reported_by_name_and_the_rest_go_on(parallel) -> None:
+    _, result = parallel
+    outcomes = {Path(o.path).name: o for o in result.outcomes}
+    assert [outcomes[f"drive{k}.mcap"].outcome for k in range(1, 5)] == ["complete"] * 4
+    truncated = outcomes["drive5_truncated.mcap"]
+    assert truncated.outcome == "partial"
+    assert "drive5_truncated.mcap" in truncated.detail  # the reader says where the file ends
+    assert truncated.events, "what was read before the damage is kept"
+    garbage = outcomes["drive6_garbage.mcap"]
+    assert garbage.outcome == "failed"
+    assert "drive6_garbage.mcap" in garbage.detail and "not an MCAP file" in garbage.detail
+    assert result.exit_code == 1
+    with EventStore(parallel[0]) as store:
+        statuses = {Path(r.path).name: r.status for r in store.recordings()}
+    assert statuses == {**{f"drive{k}.mcap": "complete" for k in range(1, 5)}, "drive5_truncated.mcap": "partial"}
+
+
+def test_rerun_processes_nothing_new(parallel, recordings, cluster) -> None:
+    path, _ = parallel
+    before = dump(path)
+    with EventStore(path) as store:
+        again = run_batch(recordings, store, client=cluster, timeout_s=TIMEOUT_S)
+        serial_again = run_batch(recordings, store)
+    for result in (again, serial_again):
+        assert [o.outcome for o in result.outcomes] == ["skipped"] * 5 + ["failed"]
+        assert "already partial" in result.outcomes[4].detail
+        assert all(o.events for o in result.outcomes[:5]), "skipped recordings list their stored events"
+    assert dump(path) == before
+
+
+def test_workers_bind_loopback_and_do_not_import_rerun_or_zenoh(parallel, cluster) -> None:
+    def loaded() -> list[str]:
+        import sys
+
+        return sorted(m for m in sys.modules if m.split(".")[0] in ("rerun", "zenoh", "matplotlib"))
+
+    info = cluster.scheduler_info()
+    assert cluster.scheduler.address.startswith("tcp://127.0.0.1:")
+    assert info["workers"] and all(w.startswith("tcp://127.0.0.1:") for w in info["workers"])
+    modules = cluster.run(loaded)
+    assert modules and all(found == [] for found in modules.values())
+
+
+def test_events_pickle_and_damage_patch_is_the_twin_stage_arithmetic() -> None:
+    event = Event("squeal", "front", 10**9, 3 * 10**9, "front/caliper_accel",
+                  {"index": 0, "damage": 2e-3, "wheel_damage_total": 2e-3, "remaining_life_h": 1.0, "risk_level": "low",
+                   "frequency_track": [[1.0, 1700.0]]}, ("gap",), ("detector",))
+    copy = pickle.loads(pickle.dumps(event))
+    assert copy.to_dict() == event.to_dict() and copy.event_id == event.event_id
+    second = Event("squeal", "front", 5 * 10**9, 6 * 10**9, "c", {"index": 1, "damage": 1e-3,
+                                                                   "wheel_damage_total": 3e-3})
+    patched = patch_cumulative_damage([event, second], {"front": 0.5})
+    assert [e.data["wheel_damage_total"] for e in patched] == [0.5 + 2e-3, 0.5 + (2e-3 + 1e-3)]
+    assert patched[1].data["risk_level"] == "high"  # 0.503 ≥ 0.3
+    assert list(patched[0].data) == list(event.data), "keys keep their order: the stored payload is the same"
+
+
+def test_a_copy_of_a_stored_drive_is_named_in_a_warning(drives, tmp_path) -> None:
+    copy = tmp_path / "copy_of_drive1.mcap"
+    data = drives["drive1"].read_bytes()
+    copy.write_bytes(data[: len(data) // 4])  # other bytes, the same events at the same times
+    direct = replay_recording(str(copy), fingerprint(copy), BatchOptions())
+    assert direct.status == "partial" and direct.events
+    with EventStore(tmp_path / "s.db") as store:
+        run_batch([drives["drive1"]], store)
+        outcome = run_batch([copy], store).outcomes[0]
+    assert outcome.outcome == "partial"
+    assert outcome.warnings and all(str(drives["drive1"]) in w for w in outcome.warnings)
+
+
+def test_command_line_json_lists_every_outcome_and_event(drives, tmp_path, capsys) -> None:
+    store = tmp_path / "cli.db"
+    args = ["batch", str(drives["drive1"]), str(drives["garbage"]), str(tmp_path / "missing.mcap"), "--serial",
+            "--json", "--store", str(store)]
+    assert main(args) == 1
+    out = json.loads(capsys.readouterr().out)
+    assert out["schema"] == "squealguard.batch" and out["mode"] == "serial"
+    by_name = {Path(r["recording"]).name: r for r in out["recordings"]}
+    assert by_name["drive1.mcap"]["outcome"] == "complete"
+    assert by_name["drive1.mcap"]["events"] and by_name["drive1.mcap"]["squeal_events"] == 3
+    assert by_name["drive1.mcap"]["wheels"]["front"]["brake_applications"] == 5
+    assert by_name["drive6_garbage.mcap"]["outcome"] == "failed"
+    assert by_name["missing.mcap"]["outcome"] == "failed" and "no such file" in by_name["missing.mcap"]["detail"]
+    assert main(["batch", str(drives["drive1"]), "--serial", "--store", str(store)]) == 0
+    assert "skipped  drive1.mcap" in capsys.readouterr().out
+
+
+def test_without_dask_the_batch_runs_serially_with_a_note(drives, tmp_path) -> None:
+    # a Python in which 'distributed' cannot be imported (the dask extra not installed)
+    code = ("import sys; sys.modules['distributed'] = None\n"
+            "from monitor.cli import main\n"
+            f"sys.exit(main(['batch', {str(drives['truncated'])!r}, '--store', {str(tmp_path / 's.db')!r}]))")
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert run.returncode == 1, run.stderr  # partial input
+    assert "Dask is not installed" in run.stderr
+    assert "in this process" in run.stdout and "partial  drive5_truncated.mcap" in run.stdout
+
+
+def test_command_line_uses_the_scheduler_of_the_environment(drives, cluster, serial, tmp_path, capsys,
+                                                            monkeypatch) -> None:
+    monkeypatch.setenv("DASK_SCHEDULER_ADDRESS", cluster.scheduler.address)
+    store = tmp_path / "remote.db"
+    assert main(["batch", str(drives["drive2"]), str(drives["drive1"]), "--json", "--store", str(store)]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["mode"] == "scheduler" and out["scheduler"] == cluster.scheduler.address
+    assert [Path(r["recording"]).name for r in out["recordings"]] == ["drive1.mcap", "drive2.mcap"]
+    ids = {r["recording_id"] for r in out["recordings"]}
+    # the first two recordings of the serial batch, with the same running damage totals
+    assert dump(store)["events"] == [row for row in dump(serial[0])["events"] if row[1] in ids]
