@@ -23,6 +23,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "monitor.commands.simulate",
     "monitor.commands.inspect",
     "monitor.commands.twin",
+    "monitor.commands.batch",
 )
 
 DESCRIPTION = """\
@@ -38,6 +39,8 @@ examples:
   squealguard monitor --interface socketcan --channel can0 --dbc bus.dbc
   squealguard events                       what the event store holds
   squealguard wheel show front             a wheel's life: cumulative spoke damage
+  squealguard batch campaign/              many recordings on Dask, into the one store
+  squealguard report --out report/         squeal-matrix report (HTML, PNG, CSV, Parquet)
   squealguard simulate --scenario demo --out drive.mcap
   squealguard inspect drive.blf            channels, gaps, lost frames
   squealguard twin                         summary of the bicycle preset

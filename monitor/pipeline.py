@@ -180,6 +180,7 @@ class RunResult:
     data_seconds: float = 0.0
     wall_seconds: float = 0.0
     wheels: dict[str, dict[str, Any]] = field(default_factory=dict)
+    sinks: dict[str, dict[str, Any]] = field(default_factory=dict)  # each sink's health at the end
 
     @property
     def closed_squeal(self) -> list[Event]:
@@ -290,11 +291,23 @@ class Pipeline:
         """Run to the end of the source (or Ctrl-C); returns the result."""
         wall0 = time.perf_counter()
         result = RunResult(self.run_info)
-        if self.store is not None and self.recording_id is not None:
-            self.store.begin_recording(self.recording_id, self.run_info.source, self.run_info.vehicle)
         self._update_state("starting")
-        for sink in self.sinks:
-            sink.open(self.run_info)
+        # the sinks first: one that cannot open (a Zenoh port in use) must not cost the store an earlier
+        # run's events (begin_recording replaces them) nor leave a run that looks killed
+        opened: list[Sink] = []
+        try:
+            for sink in self.sinks:
+                sink.open(self.run_info)
+                opened.append(sink)
+            if self.store is not None and self.recording_id is not None:
+                self.store.begin_recording(self.recording_id, self.run_info.source, self.run_info.vehicle)
+        except BaseException:
+            for sink in opened:
+                try:
+                    sink.close()
+                except Exception as exc:
+                    log.warning("sink %s failed to close: %s", sink.name, exc)
+            raise
         for sink in self.sinks:
             sink.on_status(self._status("running"))
         try:
@@ -330,9 +343,19 @@ class Pipeline:
                 result.detail = "; ".join(errors[:3]) or "input damaged"
             result.partial = partial
             if self.store is not None and self.recording_id is not None:
+                self.store.write_recording_stats(
+                    self.recording_id,
+                    {w: (m.config.wheel_id, len(m.context.applications)) for w, m in self.monitors.items()},
+                    self._data_seconds(), self._first_ns)
                 self.store.finish_recording(self.recording_id, partial, result.detail)
             self._update_state("finished")
             final = self._status("finished", partial=partial, detail=result.detail)
+            result.sinks = final["sinks"]
+            for name, health in result.sinks.items():
+                link = str(health.get("link", ""))
+                if link.startswith(("unreachable", "error")):  # the status cannot tell anyone: say it here
+                    log.warning("sink %s: %s; %s message(s) not delivered (the events are in the store)", name,
+                                link, health.get("backlog", 0))
             for sink in self.sinks:
                 sink.on_status(final)
             for sink in self.sinks:

@@ -101,6 +101,7 @@ def run_monitor(args: argparse.Namespace) -> int:
         signal.signal(signal.SIGTERM, previous)
         if player is not None:
             player.join(timeout=5)
+        source.close()  # shuts the bus down (python-can warns about a bus left open)
     squeal = result.closed_squeal
     resonant = [e for e in squeal if e.data.get("resonant")]
     report = source.report

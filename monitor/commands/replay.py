@@ -157,7 +157,7 @@ def replay_summary(result: RunResult, recording: Path, recording_id: str, store:
     wheels = {}
     for wheel, state in result.wheels.items():
         wheel_squeal = [e for e in squeal if e.wheel == wheel]
-        twists = [e.data.get("twist_measured_rad") or e.data.get("twist_predicted_rad") or 0.0 for e in wheel_squeal]
+        twists = [_twist(e.data) or 0.0 for e in wheel_squeal]
         damages = [e.data.get("damage") or 0.0 for e in wheel_squeal]
         levels = [e.data["risk_level"] for e in wheel_squeal if e.data.get("risk_level")]
         worst = max(levels, key=RISK_ORDER.index, default="low")
@@ -189,15 +189,22 @@ def replay_summary(result: RunResult, recording: Path, recording_id: str, store:
         },
         "wheels": wheels,
         "events": [_event_json(e.to_dict()) for e in events],
+        "sinks": result.sinks,
         "input": {"issues": [str(i) for i in report.issues], "partial": report.partial,
                   "gaps": len(report.gaps), "lost_frames": report.lost_frames},
     }
 
 
+def _twist(data: Any) -> float | None:
+    """The twist amplitude of an event: measured (hub accelerometer) if there is one, else predicted (twin)."""
+    measured = data.get("twist_measured_rad")
+    return measured if measured is not None else data.get("twist_predicted_rad")
+
+
 def _event_json(event: dict) -> dict:
     data = event["data"]
     return {**event, "frequency_hz": data.get("frequency_hz"), "resonant": data.get("resonant"),
-            "twist_amplitude_rad": data.get("twist_measured_rad") or data.get("twist_predicted_rad"),
+            "twist_amplitude_rad": _twist(data),
             "damage": data.get("damage")}
 
 
@@ -279,7 +286,7 @@ def run_events(args: argparse.Namespace) -> int:
     for e in events:
         d = e["data"]
         when = datetime.fromtimestamp(e["start_ns"] / NS_PER_S, tz=UTC).strftime("%Y-%m-%d %H:%M:%S.%f")[:-3]
-        twist = d.get("twist_measured_rad") or d.get("twist_predicted_rad")
+        twist = _twist(d)
         status = "" if e["recording_status"] == "complete" else f" ({e['recording_status']})"
         print(f"{when:<24} {e['wheel_id'] or e['wheel']:<10} {e['kind']:<15} {_fmt(d.get('frequency_hz'), '7.1f'):>7} "
               f"{'yes' if d.get('resonant') else '':>4} {_fmt(twist and twist * 1e3, '10.3f'):>10} "

@@ -185,7 +185,7 @@ class RerunSinkConfig:
     raw_history_s: float = 1.0
     raw_pre_s: float = 0.2
     raw_post_s: float = 0.2
-    raw_max_s: float = 10.0
+    raw_max_s: float = 2.0
     spectrogram: bool = True
     spectrogram_roles: tuple[str, ...] = ("caliper_accel", "hub_accel", "microphone")
     spectrogram_interval_s: float = 0.5
