@@ -38,6 +38,7 @@ log = logging.getLogger(__name__)
 SQUEAL_CHANNEL_ROLES = ("caliper_accel", "hub_accel", "microphone")
 STATE_EVENTS = 10
 STATE_INTERVAL_S = 1.0
+MAX_LIVE_EVENTS = 10_000  # events a live run keeps in memory for its result (all are in the store)
 ONSET_LOOKBACK_S = 0.3
 ONSET_PEAK_WINDOW_S = 1.0
 ONSET_BAND_HZ = 30.0
@@ -275,6 +276,8 @@ class Pipeline:
             if self.store is not None and self.recording_id is not None:
                 self.store.write_event(self.recording_id, event, wheel_id)
             self.events.append(event)
+            if self.run_info.live and len(self.events) > MAX_LIVE_EVENTS:
+                del self.events[: MAX_LIVE_EVENTS // 2]  # a live run's memory stays bounded; the store has all
             if monitor is not None:
                 monitor.latest_events.append(event.to_dict())
             self._update_state("running")
