@@ -47,7 +47,7 @@ from detectors.events import Event
 from ingest.blocks import NS_PER_S
 from monitor.errors import SquealguardError, UsageError
 from monitor.store import EventStore, RecordingRow, fingerprint
-from twin.fatigue import remaining_life_h, risk_level
+from monitor.twin_stage import WheelLife
 
 log = logging.getLogger(__name__)
 
@@ -126,11 +126,9 @@ def replay_recording(path: str, recording_id: str, options: BatchOptions = Batch
 
 
 def _replay(path: str, recording_id: str, options: BatchOptions, wall0: float, worker: str) -> ReplayResult:
-    from ingest.mapping import load_mapping
-    from ingest.source import open_source
     from monitor.errors import InputError
     from monitor.pipeline import Pipeline
-    from monitor.service import load_config_for, run_info, wheel_configs
+    from monitor.service import open_recording, run_info
 
     recording = Path(path)
     if not recording.is_file():
@@ -139,10 +137,7 @@ def _replay(path: str, recording_id: str, options: BatchOptions, wall0: float, w
     if seen != recording_id:  # a remote worker that sees other bytes under this path
         raise InputError(f"{path}: the worker {worker} sees different content (fingerprint {seen}, "
                          f"expected {recording_id}); workers need the same files at the same paths")
-    config = load_config_for(recording, options.config)
-    mapping = load_mapping(options.mapping or config.mapping)
-    source = open_source(recording, mapping=mapping, **({"dbc": options.dbc} if options.dbc else {}))
-    wheels, vehicle = wheel_configs(source, config, path)
+    source, wheels, vehicle = open_recording(recording, options.config, options.mapping, options.dbc)
     run = run_info(recording_id, vehicle, wheels, path, live=False)
     result = Pipeline(source, wheels, run, None, None, []).run()
     if result.interrupted:
@@ -162,24 +157,15 @@ def patch_cumulative_damage(events: Iterable[Event], prior: dict[str, float]) ->
     """Events with ``wheel_damage_total``, ``remaining_life_h`` and ``risk_level`` as if the run had
     started from ``prior`` damage per wheel (wheel name → the wheel's stored damage).
 
-    Same arithmetic and order as ``TwinStage.on_close``: the run's damage is summed from zero in
-    emission order and added to the prior total, so the values equal those of a replay with the store.
+    The twin stage's own ``WheelLife`` in emission order, so the values equal those of a replay
+    with the store.
     """
-    run: dict[str, float] = {}
+    lives: dict[str, WheelLife] = {}
     out = []
     for event in events:
         if event.kind == "squeal" and not event.is_open and "wheel_damage_total" in event.data:
-            wheel = event.wheel
-            before = prior.get(wheel, 0.0)
-            values: dict[str, Any] = {}
-            damage = event.data.get("damage")
-            if damage is not None:
-                run[wheel] = run.get(wheel, 0.0) + damage
-                total = before + run[wheel]
-                life = remaining_life_h(total, damage, (event.end_ns - event.start_ns) / NS_PER_S)
-                values["remaining_life_h"] = life
-                values["risk_level"] = risk_level(total, life)
-            values["wheel_damage_total"] = before + run.get(wheel, 0.0)
+            life = lives.setdefault(event.wheel, WheelLife(prior.get(event.wheel, 0.0)))
+            values = life.add(event.data.get("damage"), (event.end_ns - event.start_ns) / NS_PER_S)
             event = replace(event, data={**event.data, **values})
         out.append(event)
     return out

@@ -80,6 +80,23 @@ def load_config_for(recording: Path | None, config_path: str | None) -> MonitorC
     return MonitorConfig()
 
 
+def open_recording(recording: Path, config_path: str | None = None, mapping_path: str | None = None,
+                   dbc: str | None = None, window: Any = None) -> tuple[Source, dict[str, WheelConfig], str]:
+    """A recording opened for the pipeline: its source, the wheels' configurations and the vehicle id.
+
+    The configuration comes from ``config_path`` or the sidecar ``FILE.toml``; the channel mapping
+    from ``mapping_path`` or the configuration's ``mapping``.
+    """
+    from ingest.mapping import load_mapping
+    from ingest.source import open_source
+
+    config = load_config_for(recording, config_path)
+    mapping = load_mapping(mapping_path or config.mapping)
+    source = open_source(recording, mapping=mapping, window=window, **({"dbc": dbc} if dbc else {}))
+    wheels, vehicle = wheel_configs(source, config, str(recording))
+    return source, wheels, vehicle
+
+
 def build_sinks(args: argparse.Namespace, wheels: dict[str, WheelConfig]) -> list[Sink]:
     """Zenoh and Rerun sinks as the options ask (Zenoh on by default, Rerun off)."""
     from monitor.sinks.rerun_sink import make_rerun_sink

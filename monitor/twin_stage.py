@@ -118,14 +118,40 @@ def _bins(values: np.ndarray, step: int) -> list[np.ndarray]:
     return bins
 
 
+class WheelLife:
+    """A wheel's cumulative damage over a run: the stored damage before it plus the run's events.
+
+    The one place that turns an event's damage into the wheel's running total, remaining
+    life and risk level (the twin stage while running, the batch coordinator afterwards).
+    """
+
+    def __init__(self, prior_damage: float = 0.0) -> None:
+        self.prior_damage = prior_damage
+        self.run_damage = 0.0
+
+    @property
+    def total(self) -> float:
+        return self.prior_damage + self.run_damage
+
+    def add(self, damage: float | None, duration_s: float) -> dict[str, object]:
+        """Count one closed event's damage; the event's ``wheel_damage_total`` (and life and risk)."""
+        values: dict[str, object] = {}
+        if damage is not None:
+            self.run_damage += damage
+            life = remaining_life_h(self.total, damage, duration_s)
+            values["remaining_life_h"] = life
+            values["risk_level"] = risk_level(self.total, life)
+        values["wheel_damage_total"] = self.total
+        return values
+
+
 class TwinStage:
     """Twist, stress and damage for one wheel's squeal events."""
 
     def __init__(self, config: WheelConfig, context: BrakeContext, prior_damage: float = 0.0) -> None:
         self.config = config
         self.context = context
-        self.prior_damage = prior_damage
-        self.run_damage = 0.0
+        self.life = WheelLife(prior_damage)
         self.hub = SignalBuffer()
         self.caliper = SignalBuffer()
         self._open: dict[str, int] = {}
@@ -134,7 +160,11 @@ class TwinStage:
 
     @property
     def wheel_damage_total(self) -> float:
-        return self.prior_damage + self.run_damage
+        return self.life.total
+
+    @property
+    def run_damage(self) -> float:
+        return self.life.run_damage
 
     def feed(self, item: SampleBlock | Gap) -> None:
         role = item.channel.partition("/")[2]
@@ -243,13 +273,7 @@ class TwinStage:
                 values["damage_method"] = "rainflow on the measured stress history (Goodman, Basquin, Miner)"
             values["damage"] = damage
             values["cycles"] = cycles
-            if damage is not None:
-                self.run_damage += damage
-                duration = (event.end_ns - event.start_ns) / NS_PER_S
-                life = remaining_life_h(self.wheel_damage_total, damage, duration)
-                values["remaining_life_h"] = life
-                values["risk_level"] = risk_level(self.wheel_damage_total, life)
-        values["wheel_damage_total"] = self.wheel_damage_total
+        values.update(self.life.add(values.get("damage"), (event.end_ns - event.start_ns) / NS_PER_S))
         geometry = self.config.geometry
         if geometry is not None:  # cross-check: the twin's hub–rim stiffness against the spoke geometry's
             values["k_h_geometry_n_m_per_rad"] = geometry.k_h_n_m_per_rad

@@ -18,7 +18,6 @@ import signal
 import sqlite3
 import subprocess
 import sys
-import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -29,6 +28,7 @@ from zenoh_helpers import (
     PKI,
     ROOT,
     TLS_ACL_CONFIG,
+    Collector,
     fill_tls_config,
     free_port,
     loopback_config,
@@ -44,29 +44,6 @@ from monitor.store import EventStore, fingerprint
 DEMO = ROOT / "recordings" / "demo.mcap"
 VEHICLE = "sim-bicycle-01"
 ENV = {**os.environ, "RERUN_TELEMETRY_ENABLED": "false"}
-
-
-class Collector:
-    """Thread-safe list of (key, JSON payload) from a subscriber callback."""
-
-    def __init__(self) -> None:
-        self.lock = threading.Lock()
-        self.items: list[tuple[str, dict[str, Any]]] = []
-
-    def __call__(self, sample: zenoh.Sample) -> None:
-        item = (str(sample.key_expr), json.loads(sample.payload.to_string()))
-        with self.lock:
-            self.items.append(item)
-
-    def snapshot(self) -> list[tuple[str, dict[str, Any]]]:
-        with self.lock:
-            return list(self.items)
-
-    def event_ids(self) -> set[str]:
-        return {p["event"]["event_id"] for k, p in self.snapshot() if "event" in p}
-
-    def finished(self) -> bool:
-        return any(k.endswith("/status") and p["status"].get("status") == "finished" for k, p in self.snapshot())
 
 
 def squealguard(*args: str, timeout: float = 120) -> subprocess.CompletedProcess[str]:
@@ -131,7 +108,7 @@ def test_viewer_absent_at_start_gets_every_event_when_it_appears(tmp_path: Path)
             session.close()
     stored = events_of(store)
     assert stored and received.event_ids() == {e["event_id"] for e in stored}
-    events = [p for k, p in received.snapshot() if "event" in p]
+    events = [p for _, p, _ in received.snapshot() if "event" in p]
     assert events[0]["from_backlog"] is True  # it was stored before the viewer came, and waited for it
     assert not events[-1]["from_backlog"]  # later ones went out at once
     summary = json.loads((tmp_path / "out.json").read_text())

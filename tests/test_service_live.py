@@ -33,7 +33,7 @@ from typing import Any
 import can
 import pytest
 import zenoh
-from zenoh_helpers import ROOT, free_port, loopback_config, wait_for
+from zenoh_helpers import ROOT, Collector, free_port, loopback_config, wait_for
 
 from monitor.store import EventStore
 
@@ -41,27 +41,6 @@ VEHICLE = "sim-bicycle-01"
 ENV = {**os.environ, "RERUN_TELEMETRY_ENABLED": "false"}
 NS = 1_000_000_000
 DRIVE_S = 15.0
-
-
-class Collector:
-    """Thread-safe list of (arrival wall time ns, key, JSON payload) from a subscriber callback."""
-
-    def __init__(self) -> None:
-        self.lock = threading.Lock()
-        self.items: list[tuple[int, str, dict[str, Any]]] = []
-
-    def __call__(self, sample: zenoh.Sample) -> None:
-        arrived = time.time_ns()
-        item = (arrived, str(sample.key_expr), json.loads(sample.payload.to_string()))
-        with self.lock:
-            self.items.append(item)
-
-    def snapshot(self) -> list[tuple[int, str, dict[str, Any]]]:
-        with self.lock:
-            return list(self.items)
-
-    def first(self, topic: str) -> tuple[int, str, dict[str, Any]] | None:
-        return next((item for item in self.snapshot() if item[1].endswith("/" + topic)), None)
 
 
 class TimedReader(threading.Thread):
@@ -152,7 +131,7 @@ def live(drive: Drive, tmp_path_factory: pytest.TempPathFactory) -> LiveRun:
             returncode = process.wait(timeout=30)
             reader.join(timeout=10)
         wait_for(lambda: any(k.endswith("/status") and p["status"]["status"] == "finished"
-                             for _, k, p in received.snapshot()), timeout=5)
+                             for _, k, p in received.timed()), timeout=5)
         subscriber.undeclare()
     finally:
         if process is not None and process.poll() is None:
@@ -162,7 +141,7 @@ def live(drive: Drive, tmp_path_factory: pytest.TempPathFactory) -> LiveRun:
     output = json.loads(reader.text)
     assert reader.first_ns is not None
     playback_start_ns = reader.first_ns - round(output["wall_seconds"] * NS)
-    return LiveRun(returncode, err.read_text(), output, received.snapshot(), playback_start_ns,
+    return LiveRun(returncode, err.read_text(), output, received.timed(), playback_start_ns,
                    interrupted - alarm_seen, store)
 
 

@@ -19,7 +19,6 @@ import signal
 import socket
 import subprocess
 import sys
-import threading
 import time
 from collections import defaultdict
 from dataclasses import dataclass, field
@@ -29,7 +28,7 @@ from typing import Any
 import pytest
 import zenoh
 from rerun.chunk import RrdReader
-from zenoh_helpers import ROOT, free_port, loopback_config, wait_for
+from zenoh_helpers import ROOT, Collector, free_port, loopback_config, wait_for
 
 from ingest.mcap_source import McapSource
 from ingest.schema import GROUND_TRUTH_ATTACHMENT
@@ -59,23 +58,6 @@ STORE_EXTRAS = ("recording_id", "recording_status", "wheel_id")
 
 # ---------------------------------------------------------------------------------------------
 # helpers
-
-
-class Collector:
-    """Thread-safe list of (key, JSON payload, encoding) from a subscriber callback."""
-
-    def __init__(self) -> None:
-        self.lock = threading.Lock()
-        self.items: list[tuple[str, dict[str, Any], str]] = []
-
-    def __call__(self, sample: zenoh.Sample) -> None:
-        item = (str(sample.key_expr), json.loads(sample.payload.to_string()), str(sample.encoding))
-        with self.lock:
-            self.items.append(item)
-
-    def snapshot(self) -> list[tuple[str, dict[str, Any], str]]:
-        with self.lock:
-            return list(self.items)
 
 
 def viewer_config(port: int) -> zenoh.Config:

@@ -5,7 +5,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import threading
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -17,6 +16,7 @@ from zenoh_helpers import (
     PKI,
     ROOT,
     TLS_ACL_CONFIG,
+    Collector,
     fill_tls_config,
     free_port,
     loopback_config,
@@ -52,27 +52,6 @@ EVENT_DICT_KEYS = {"event_id", "kind", "wheel", "channel", "start_ns", "end_ns",
 # ----------------------------------------------------------------------------------------------------------
 # fixtures and helpers
 # ----------------------------------------------------------------------------------------------------------
-
-
-class Collector:
-    """Thread-safe list of (key, JSON payload, encoding) received by a subscriber callback."""
-
-    def __init__(self) -> None:
-        self.lock = threading.Lock()
-        self.items: list[tuple[str, dict[str, Any], str]] = []
-
-    def __call__(self, sample: zenoh.Sample) -> None:
-        item = (str(sample.key_expr), json.loads(sample.payload.to_string()), str(sample.encoding))
-        with self.lock:
-            self.items.append(item)
-
-    def snapshot(self) -> list[tuple[str, dict[str, Any], str]]:
-        with self.lock:
-            return list(self.items)
-
-    def wait(self, count: int, timeout: float = 5.0) -> list[tuple[str, dict[str, Any], str]]:
-        wait_for(lambda: len(self.snapshot()) >= count, timeout)
-        return self.snapshot()
 
 
 @pytest.fixture

@@ -11,6 +11,7 @@ import ipaddress
 import json
 import re
 import socket
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -301,3 +302,44 @@ def tls_client_config(
         extra["transport/link/tls/connect_certificate"] = str(pair.cert)
         extra["transport/link/tls/connect_private_key"] = str(pair.key)
     return loopback_config(mode, connect=[f"tls/localhost:{router_port}"], extra=extra)
+
+
+class Collector:
+    """Thread-safe record of what a subscriber callback received: (key, JSON payload, encoding),
+    with the wall-clock arrival time of each sample alongside."""
+
+    def __init__(self) -> None:
+        self.lock = threading.Lock()
+        self.items: list[tuple[str, dict[str, Any], str]] = []
+        self.arrivals_ns: list[int] = []
+
+    def __call__(self, sample: zenoh.Sample) -> None:
+        arrived = time.time_ns()
+        item = (str(sample.key_expr), json.loads(sample.payload.to_string()), str(sample.encoding))
+        with self.lock:
+            self.items.append(item)
+            self.arrivals_ns.append(arrived)
+
+    def snapshot(self) -> list[tuple[str, dict[str, Any], str]]:
+        with self.lock:
+            return list(self.items)
+
+    def timed(self) -> list[tuple[int, str, dict[str, Any]]]:
+        """(arrival wall time ns, key, payload) of every sample."""
+        with self.lock:
+            return [(t, key, payload) for t, (key, payload, _) in zip(self.arrivals_ns, self.items, strict=True)]
+
+    def wait(self, count: int, timeout: float = 5.0) -> list[tuple[str, dict[str, Any], str]]:
+        wait_for(lambda: len(self.snapshot()) >= count, timeout)
+        return self.snapshot()
+
+    def first(self, topic: str) -> tuple[int, str, dict[str, Any]] | None:
+        """The first sample on a key ending in ``/topic``, with its arrival time."""
+        return next((item for item in self.timed() if item[1].endswith("/" + topic)), None)
+
+    def event_ids(self) -> set[str]:
+        return {p["event"]["event_id"] for _, p, _ in self.snapshot() if "event" in p}
+
+    def finished(self) -> bool:
+        """Whether the monitor's final status ("finished") has arrived."""
+        return any(k.endswith("/status") and p["status"].get("status") == "finished" for k, p, _ in self.snapshot())

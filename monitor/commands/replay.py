@@ -11,17 +11,16 @@ from pathlib import Path
 from typing import Any
 
 from ingest.blocks import NS_PER_S
-from ingest.source import TimeWindow, open_source
+from ingest.source import TimeWindow
 from monitor.errors import InputError, UsageError
 from monitor.pipeline import Pipeline, RunResult, progress_printer
 from monitor.service import (
     DEMO_RECORDING,
     add_store_option,
     build_sinks,
-    load_config_for,
+    open_recording,
     open_store,
     run_info,
-    wheel_configs,
 )
 from monitor.sinks.rerun_sink import add_rerun_options
 from monitor.sinks.zenoh_sink import add_zenoh_options
@@ -105,14 +104,8 @@ def run_replay(args: argparse.Namespace) -> int:
         raise InputError(f"{recording}: no such file")
     if args.start is not None and args.end is not None and args.end <= args.start:
         raise UsageError(f"--end ({args.end:g} s) must be after --start ({args.start:g} s)")
-    config = load_config_for(recording, args.config)
-    from ingest.mapping import load_mapping
-
-    mapping = load_mapping(args.mapping or config.mapping)
     window = None if args.start is None and args.end is None else TimeWindow.from_seconds(args.start, args.end)
-    options = {"dbc": args.dbc} if args.dbc else {}
-    source = open_source(recording, mapping=mapping, window=window, **options)
-    wheels, vehicle = wheel_configs(source, config, str(recording))
+    source, wheels, vehicle = open_recording(recording, args.config, args.mapping, args.dbc, window)
     recording_id = fingerprint(recording)
     if window is not None:
         recording_id += f"@{args.start}-{args.end}"
