@@ -54,8 +54,8 @@ log = logging.getLogger(__name__)
 
 #: The longest analysis window (samples) the detector will allocate: 4 Mi samples (32 MiB).
 MAX_FFT_LENGTH = 1 << 22
-#: A block's energy (sum of squares) above this, or not finite, has a bad sample to find.
-_ENERGY_LIMIT = MAX_SAMPLE_MAGNITUDE**2
+#: No masked runs of bad samples in a block.
+_NO_RUNS = np.empty((0, 2), dtype=np.int64)
 
 
 @dataclass(frozen=True)
@@ -253,9 +253,10 @@ class SquealDetector:
         self.wheel = wheel or channel.partition("/")[0]
         self.unit = ""
         self._rate: float | None = None
-        self._buffer = np.empty(0)
-        self._pending: list[np.ndarray] = []  # samples not yet in the buffer (a batch in the making)
-        self._pending_size = 0
+        # the segment's samples from index _consumed on are _store[_head:_filled]; those from _store[_unchecked]
+        # on have not been looked at for saturation yet (a batch in the making)
+        self._store = np.empty(0)
+        self._head = self._filled = self._unchecked = 0
         self._segment_t0_ns = 0
         self._consumed = 0  # samples of the segment already dropped from the buffer
         self._next_frame = 0  # sample index (in the segment) of the next frame start
@@ -302,19 +303,16 @@ class SquealDetector:
         self.skipped.resume()
         self.unit = item.unit
         if "clipped" in item.degraded:
-            offset = self._consumed + self._buffer.size + self._pending_size
+            offset = self._consumed + self._filled - self._head
             self._clipped.append((offset, offset + item.n_samples))
         samples = np.asarray(item.samples, dtype=float)
-        with np.errstate(over="ignore", invalid="ignore"):  # NaN or inf if any sample is (or is absurd)
-            energy = float(np.dot(samples, samples)) if samples.size else 0.0
-        bad = None if energy <= _ENERGY_LIMIT else ~np.isfinite(samples) | (np.abs(samples) > MAX_SAMPLE_MAGNITUDE)
-        if bad is not None and bad.any():
+        # NaN, infinite or absurd samples fail one of these comparisons (NaN propagates through max and min)
+        if samples.size and not (samples.max() <= MAX_SAMPLE_MAGNITUDE and samples.min() >= -MAX_SAMPLE_MAGNITUDE):
+            bad = ~np.isfinite(samples) | (np.abs(samples) > MAX_SAMPLE_MAGNITUDE)
             self.nan_samples += int(bad.sum())
-            events += self._feed_with_nans(item, samples, bad)
-        else:
-            self._trailing_bad = 0
-            events += self._feed_piece(item, samples, 0, samples.size, np.empty((0, 2), dtype=np.int64))
-        return events
+            return events + self._feed_with_nans(item, samples, bad)
+        self._trailing_bad = 0
+        return events + self._feed_piece(item, samples, 0, samples.size, _NO_RUNS)
 
     def _rate_problem(self, rate: float) -> str | None:
         """Why the detector cannot run at ``rate`` (None: it can).
@@ -376,13 +374,14 @@ class SquealDetector:
         """Append ``samples[start:stop]``, noting the ``masked`` runs (block indices) that fall in it."""
         if stop <= start:
             return []
-        if not self._buffer.size and not self._pending and self._consumed == 0 and self._next_frame == 0:
+        if self._filled == self._head and self._consumed == 0 and self._next_frame == 0:
             self._segment_t0_ns = item.sample_time_ns(start)
-        offset = self._consumed + self._buffer.size + self._pending_size - start
-        for a, b in masked.tolist():
-            a, b = max(a, start), min(b, stop)
-            if b > a:
-                self._bad.append((offset + a, offset + b))
+        if masked.size:
+            offset = self._consumed + self._filled - self._head - start
+            for a, b in masked.tolist():
+                a, b = max(a, start), min(b, stop)
+                if b > a:
+                    self._bad.append((offset + a, offset + b))
         return self._append(samples[start:stop] if start or stop < samples.size else samples)
 
     def flush(self) -> list[Event]:
@@ -427,8 +426,7 @@ class SquealDetector:
 
     def _restart(self, reason: str) -> list[Event]:
         events = self._drain() + self._close_all(reason)
-        self._buffer = np.empty(0)
-        self._pending, self._pending_size = [], 0
+        self._head = self._filled = self._unchecked = 0
         self._consumed = 0
         self._next_frame = 0
         self._clipped = []
@@ -460,34 +458,47 @@ class SquealDetector:
         return self._append(np.empty(0), drain=True)
 
     def _append(self, samples: np.ndarray, drain: bool = False) -> list[Event]:
-        if not self._buffer.size and not self._pending and self._consumed == 0 and self._next_frame == 0 \
-                and not samples.size:
-            return []
         if samples.size:
-            self._pending.append(samples)
-            self._pending_size += samples.size
+            self._push(samples)
+        elif self._filled == self._head and self._consumed == 0 and self._next_frame == 0:
+            return []
         n, hop = self._n, self._hop
         start = self._next_frame - self._consumed
-        available = self._buffer.size + self._pending_size - start
+        available = self._filled - self._head - start
         if available < n or ((available - n) // hop + 1 < self._frames_due() and not drain):
             return []
-        if self._pending:
-            new = np.concatenate(self._pending) if len(self._pending) > 1 else self._pending[0]
-            self._pending, self._pending_size = [], 0
-            self._mark_clipping(new)
-            self._buffer = np.concatenate([self._buffer, new]) if self._buffer.size else new.copy()
-        available = self._buffer.size - start
+        if self._unchecked < self._filled:
+            self._mark_clipping(self._store[self._unchecked:self._filled],
+                                self._consumed + self._unchecked - self._head)
+            self._unchecked = self._filled
         count = (available - n) // hop + 1
-        itemsize = self._buffer.itemsize  # frames as a strided view of the (contiguous) buffer, no copy
-        frames = np.ndarray((count, n), self._buffer.dtype, self._buffer, start * itemsize, (hop * itemsize, itemsize))
+        itemsize = self._store.itemsize  # frames as a strided view of the (contiguous) store, no copy
+        frames = np.ndarray((count, n), self._store.dtype, self._store, (self._head + start) * itemsize,
+                            (hop * itemsize, itemsize))
         events = self._process(frames, self._next_frame)
         self._next_frame += count * hop
         drop = self._next_frame - self._consumed
-        self._buffer = self._buffer[drop:]
+        self._head += drop
         self._consumed += drop
         return events
 
-    def _mark_clipping(self, samples: np.ndarray) -> None:
+    def _push(self, samples: np.ndarray) -> None:
+        """Copy samples behind the store's, moving what is kept to its front (or into a larger store) first
+        when they do not fit: no concatenation per batch."""
+        size, live = samples.size, self._filled - self._head
+        if self._filled + size > self._store.size:
+            if live + size > self._store.size // 2:  # room for several batches more after the move
+                store = np.empty(max(2 * (live + size), 8 * self._n))
+                store[:live] = self._store[self._head:self._filled]
+                self._store = store
+            else:
+                self._store[:live] = self._store[self._head:self._filled]
+            self._unchecked -= self._head
+            self._head, self._filled = 0, live
+        self._store[self._filled:self._filled + size] = samples
+        self._filled += size
+
+    def _mark_clipping(self, samples: np.ndarray, offset: int) -> None:
         """Three consecutive samples at ≥ 98 % of the channel's full scale are saturation.
 
         Without a known full scale only the source's ``clipped`` flag counts (an integer reading at the
@@ -502,8 +513,7 @@ class SquealDetector:
             return
         at_peak = magnitude >= limit
         runs = np.flatnonzero(at_peak[:-2] & at_peak[1:-1] & at_peak[2:])
-        if runs.size:
-            offset = self._consumed + self._buffer.size
+        if runs.size:  # offset: the segment index of samples[0]
             self._clipped.append((offset + int(runs[0]), offset + int(runs[-1]) + 2))
 
     def _is_clipped(self, start: int, stop: int) -> bool:
@@ -516,34 +526,139 @@ class SquealDetector:
         return any(a < stop and b > start for a, b in self._bad)
 
     # -- spectra -----------------------------------------------------------
-    def _candidates(self, power: np.ndarray) -> dict[int, list[tuple[float, float, float, float]]]:
-        """Tonal peaks per frame: (frequency, level dB, prominence dB, peak power), frame index → list.
+    def _process(self, frames: np.ndarray, first_index: int) -> list[Event]:
+        """Spectra of a batch of frames, their tonal peaks (single frames and the averaged spectrum, one
+        vectorised search), then the tracks frame by frame: only frames with a peak or an open track cost
+        Python time."""
+        # scipy's pocketfft runs the frames of a batch side by side (SIMD): ≈ 30 % faster than numpy.fft here
+        spectrum = scipy.fft.rfft(frames * self._window, axis=1)[:, self._pad_lo:self._pad_hi]
+        power = spectrum.real**2
+        power += spectrum.imag**2
+        count = power.shape[0]
+        self.frames_processed += count
+        average = above = None
+        weak_first = 0
+        if self.config.weak_average_frames > 1:
+            if self._may_squeal(first_index, count):
+                average, above, weak_first = self._averages(power, first_index // self._hop)
+            else:
+                self._weak_tail = self._weak_tail[:0]
+        by_frame = self._candidates(power, average, above, weak_first)
+        events: list[Event] = []
+        for r in range(count):
+            index = first_index + r * self._hop
+            if self._bad and self._is_masked(index, index + self._n):
+                # no information in this frame: the tracks hold their state, and are marked; bad samples
+                # that keep coming (more than one glitch's worth of frames) end them, never bridged
+                self.frames_skipped += 1
+                self._skip_run += 1
+                for track in self._tracks:
+                    track.degraded.add("nan")
+                if self._skip_run > self._max_skip_frames:
+                    events += self._close_all("nan")
+                continue
+            self._skip_run = 0
+            peaks = by_frame.get(r)
+            if peaks is None and not self._tracks and not self._dormant:
+                continue  # nothing sounds and nothing is open: no state to update
+            t_ns = self._segment_t0_ns + round((index + self._n / 2) * NS_PER_S / self._rate)
+            clipped = bool(self._clipped) and self._is_clipped(index, index + self._n)
+            events += self._update_tracks(t_ns, self._drop_harmonics(peaks) if peaks else [], clipped)
+        return events
 
-        The band first; below it (fundamentals of harmonic families only) just in the frames that have a
-        peak in the band, so a frame of road noise costs what it did before.
+    def _averages(self, power: np.ndarray, frame0: int) -> tuple[np.ndarray | None, np.ndarray | None, int]:
+        """The averaged power spectra (the last ``weak_average_frames`` frames) at every ``WEAK_FRAME_STEP``-th
+        frame of the segment in this batch, the bins of the band that may hold a weak peak, and the batch
+        index of the first such frame; (None, None, 0) when there is none."""
+        k = self.config.weak_average_frames
+        stacked = np.concatenate([self._weak_tail, power]) if self._weak_tail.size else power
+        self._weak_tail = stacked[-(k - 1):].copy()
+        skip = stacked.shape[0] - power.shape[0]
+        if stacked.shape[0] < k:
+            return None, None, 0
+        first = max(0, k - 1 - skip)  # the first frame of this batch with k frames behind it
+        first += (-(frame0 + first)) % WEAK_FRAME_STEP  # every WEAK_FRAME_STEP-th frame of the segment
+        if first >= power.shape[0]:
+            return None, None, 0
+        rows = range(first + skip, stacked.shape[0], WEAK_FRAME_STEP)
+        # the sum of the k frames up to each row as the difference of two running sums from the batch's first
+        # stacked frame (a reduction over frames adds them in order: the same numbers as a cumulative sum)
+        average = np.empty((len(rows), stacked.shape[1]))
+        for i, row in enumerate(rows):
+            total = stacked[:row + 1].sum(axis=0)
+            if row >= k:
+                total -= stacked[:row - k + 1].sum(axis=0)
+            average[i] = total
+        average /= k
+        lo, hi = self._lo - self._pad_lo, self._hi - self._pad_lo
+        # cheap first test: a bin well above the mean of its 2w + 1 neighbours (the averaged noise rarely is)
+        w = self._w
+        running = np.cumsum(average, axis=1)
+        local = (running[:, lo + w:hi + w] - running[:, lo - w - 1:hi - w - 1]) / (2 * w + 1)
+        above = average[:, lo:hi] >= (self._weak_off_factor / 3.0) / (1.0 + self._weak_off_factor / (2 * w + 1)) * local
+        if not above.any():
+            return None, None, 0
+        return average, above, first
+
+    def _candidates(self, power: np.ndarray, average: np.ndarray | None, above: np.ndarray | None,
+                    weak_first: int) -> dict[int, list[tuple]]:
+        """Tonal peaks per frame: (frequency, level dB, prominence dB, peak power), frame index → list, the
+        averaged spectrum's weak peaks added (a fifth and sixth element: weak, family member).
+
+        In-band peaks of single frames; below the band (fundamentals of harmonic families only) those of the
+        frames that have a peak in the band, first (in descending frequency). Peaks of the averaged spectra
+        (``average``, ``above``: ``_averages``) are then added where no single-frame peak explains them.
         """
-        found = self._peaks(power, self._lo - self._pad_lo, self._hi - self._pad_lo)
+        found = self._search(power, average, above)
         if found is None:
             return {}
-        if not self._tracks and not self._dormant:
+        frames = power.shape[0]
+        by_frame: dict[int, list[tuple]] = {}
+        below: dict[int, list[tuple]] = {}
+        weak: dict[int, list[tuple]] = {}
+        weak_below: dict[int, list[tuple]] = {}
+        for r, in_band, f, level, prominence, peak in zip(*found, strict=True):
+            if r < frames:
+                (by_frame if in_band else below).setdefault(r, []).append((f, level, prominence, peak))
+            elif in_band:
+                weak.setdefault(r - frames, []).append((f, level, prominence, peak, True))
+            else:
+                weak_below.setdefault(r - frames, []).append((f, level, prominence, peak))
+        if by_frame and not self._tracks and not self._dormant:
             # nothing open: frames before the batch's first peak that can start a track change no state
             on = self.config.prominence_on_db
-            first = next((r for r, p in zip(found[0], found[3], strict=True) if p >= on), None)
-            if first is None:
-                return {}
-            if first > found[0][0]:
-                start = found[0].index(first)
-                found = tuple(column[start:] for column in found)
-        by_frame: dict[int, list[tuple[float, float, float, float]]] = {}
-        for r, f, level, prominence, peak in zip(*found, strict=True):
-            by_frame.setdefault(r, []).append((f, level, prominence, peak))
-        if self._family_lo < self._lo:
-            rows = sorted(by_frame)
-            below = self._peaks(power[rows], self._family_lo - self._pad_lo, self._lo - self._pad_lo)
-            if below is not None:
-                for r, f, level, prominence, peak in zip(*below, strict=True):
-                    by_frame[rows[r]].insert(0, (f, level, prominence, peak))  # below-band peaks come first
+            first = next((r for r, peaks in by_frame.items() if any(p[2] >= on for p in peaks)), None)
+            by_frame = {} if first is None else {r: peaks for r, peaks in by_frame.items() if r >= first}
+        for r, peaks in by_frame.items():
+            low = below.get(r)
+            if low:
+                peaks[:0] = low[::-1]  # below-band peaks come first
+        if weak:
+            self._add_weak(by_frame, weak, weak_below, weak_first)
         return by_frame
+
+    def _add_weak(self, by_frame: dict[int, list], weak: dict[int, list], weak_below: dict[int, list],
+                  first: int) -> None:
+        """Peaks of the averaged power spectrum that no peak of the frame itself explains, added to ``by_frame``
+        marked weak (a fifth element) with whether they belong to a harmonic family (a sixth).
+
+        The averaged peaks first pass the harmonic-family rule among themselves (below-band fundamentals
+        of the averaged spectrum too): a moan's weak harmonics are not tones either.
+        """
+        for r, low in weak_below.items():
+            if r in weak:
+                weak[r] = self._drop_families(weak[r], low)
+        for r, peaks in weak.items():
+            frame = first + WEAK_FRAME_STEP * r
+            own = by_frame.get(frame)
+            for peak in peaks:
+                if own is not None and any(abs(p[0] - peak[0]) <= self._tolerance(peak[0]) for p in own):
+                    continue
+                family = self._in_family(peak[0], [p[0] for p in (*(own or ()), *peaks) if p is not peak])
+                self.harmonic_family_peaks += family
+                if own is None:
+                    own = by_frame[frame] = []
+                own.append((*peak, family))  # a family member continues a track but counts against it
 
     def _may_squeal(self, first_index: int, count: int) -> bool:
         """Whether the brake was applied during a batch or the second before it (else no weak tone is looked
@@ -559,64 +674,6 @@ class SquealDetector:
         if not track.weak:
             return len(track.times_ns)
         return round((track.times_ns[-1] - track.times_ns[0]) * self._rate / (self._hop * NS_PER_S)) + 1
-
-    def _add_weak(self, power: np.ndarray, by_frame: dict[int, list], frame0: int) -> None:
-        """Peaks of the averaged power spectrum (the last ``weak_average_frames`` frames) that no peak of the
-        frame itself explains, added to ``by_frame`` marked weak (a fifth element).
-
-        The averaged peaks first pass the harmonic-family rule among themselves (below-band fundamentals
-        of the averaged spectrum too): a moan's weak harmonics are not tones either.
-        """
-        k = self.config.weak_average_frames
-        stacked = np.concatenate([self._weak_tail, power]) if self._weak_tail.size else power
-        self._weak_tail = stacked[-(k - 1):].copy()
-        skip = stacked.shape[0] - power.shape[0]
-        if stacked.shape[0] < k:
-            return
-        total = np.cumsum(stacked, axis=0)
-        first = max(0, k - 1 - skip)  # the first frame of this batch with k frames behind it
-        first += (-(frame0 + first)) % WEAK_FRAME_STEP  # every WEAK_FRAME_STEP-th frame of the segment
-        if first >= power.shape[0]:
-            return
-        rows = np.arange(first, power.shape[0], WEAK_FRAME_STEP) + skip
-        average = (total[rows] - np.where(rows[:, None] >= k, total[np.maximum(rows - k, 0)], 0.0)) / k
-        lo, hi = self._lo - self._pad_lo, self._hi - self._pad_lo
-        # cheap first test: a bin well above the mean of its 2w + 1 neighbours (the averaged noise rarely is)
-        w = self._w
-        running = np.cumsum(average, axis=1)
-        local = (running[:, lo + w:hi + w] - running[:, lo - w - 1:hi - w - 1]) / (2 * w + 1)
-        above = average[:, lo:hi] >= (self._weak_off_factor / 3.0) / (1.0 + self._weak_off_factor / (2 * w + 1)) * local
-        if not above.any():
-            return
-        # a tone stands above the background on both sides, not merely at the edge of a band of noise (a
-        # groan's comb, road noise cut off by a resonance): the prominence over the higher side
-        found = self._peaks(average, lo, hi, self._weak_off_factor, above, two_sided=True)
-        if found is None:
-            return
-        weak: dict[int, list] = {}
-        for r, f, level, prominence, peak in zip(*found, strict=True):
-            weak.setdefault(r, []).append((f, level, prominence, peak, True))
-        if self._family_lo < self._lo:
-            with_peaks = sorted(weak)
-            below = self._peaks(average[with_peaks], self._family_lo - self._pad_lo, self._lo - self._pad_lo,
-                                self._weak_off_factor)
-            if below is not None:
-                below_by_row: dict[int, list] = {}
-                for r, f, level, prominence, peak in zip(*below, strict=True):
-                    below_by_row.setdefault(with_peaks[r], []).append((f, level, prominence, peak))
-                for r, low in below_by_row.items():
-                    weak[r] = self._drop_families(weak[r], low)
-        for r, peaks in weak.items():
-            frame = first + WEAK_FRAME_STEP * r
-            own = by_frame.get(frame)
-            for peak in peaks:
-                if own is not None and any(abs(p[0] - peak[0]) <= self._tolerance(peak[0]) for p in own):
-                    continue
-                family = self._in_family(peak[0], [p[0] for p in (*(own or ()), *peaks) if p is not peak])
-                self.harmonic_family_peaks += family
-                if own is None:
-                    own = by_frame[frame] = []
-                own.append((*peak, family))  # a family member continues a track but counts against it
 
     def _in_family(self, frequency: float, others: list[float]) -> bool:
         """Whether ``frequency`` and at least two of ``others`` are multiples of one fundamental below the
@@ -641,89 +698,66 @@ class SquealDetector:
                 return True
         return False
 
-    def _peaks(self, power: np.ndarray, lo: int, hi: int, off_factor: float | None = None,
-               prefilter: np.ndarray | None = None, two_sided: bool = False) -> tuple[list, ...] | None:
-        """(rows, frequencies, levels dB, prominences dB, peak powers) of the tonal peaks in bins [lo, hi).
+    def _search(self, power: np.ndarray, average: np.ndarray | None = None,
+                above: np.ndarray | None = None) -> tuple[list, ...] | None:
+        """(rows, in band, frequencies, levels dB, prominences dB, peak powers) of the tonal peaks of a batch.
 
-        Cheap necessary conditions first (a local maximum whose own bin holds at least a fifth of the
-        level threshold's lobe power); prominence, level and the interpolated frequency are then computed
-        at those few bins only. ``off_factor``: the prominence threshold (3 × its linear ratio; default the
-        off threshold's); ``prefilter``: bins [lo, hi) that may be peaks at all; ``two_sided``: the background
-        is the higher of its two sides' means (weak peaks: not the edge of a band of noise).
+        One search over the rows of ``power`` (single frames: the band, and below it the fundamentals of
+        harmonic families) and of ``average`` (averaged spectra, rows numbered after the frames'; in the band
+        only the bins ``above`` lets through, with the prominence over the higher background side: a tone
+        stands above the background on both sides, not merely at the edge of a band of noise, a groan's comb
+        or road noise cut off by a resonance). Cheap necessary conditions first, on whole arrays: a local
+        maximum (above its lower, not below its upper neighbour) whose own bin holds at least a fifth of the
+        level threshold's lobe power; prominence (against the off threshold: ``prominence_off_db``, for
+        averaged spectra ``weak_prominence_off_db``), level and the interpolated frequency are then computed at
+        those few bins only. Peaks come row by row, in ascending frequency.
         """
-        width = power.shape[1]
-        flat = power.ravel()
-        candidate = power[:, lo:hi] >= self._level_floor  # most bins of most frames fail this
-        if prefilter is not None:
-            candidate &= prefilter
+        frames, width = power.shape
+        spectra = power if average is None else np.concatenate([power, average])
+        lo, band_lo, hi = self._family_lo - self._pad_lo, self._lo - self._pad_lo, self._hi - self._pad_lo
+        middle = spectra[:, lo:hi]
+        candidate = middle >= self._level_floor  # most bins of most frames fail this
+        candidate &= middle > spectra[:, lo - 1:hi - 1]
+        candidate &= middle >= spectra[:, lo + 1:hi + 1]
+        if above is not None:
+            candidate[frames:, band_lo - lo:] &= above
         at = np.flatnonzero(candidate)
         if not at.size:
             return None
-        at = (at // (hi - lo)) * width + at % (hi - lo) + lo  # flat indices into power
-        peak = flat[at]
-        at = at[(peak > flat[at - 1]) & (peak >= flat[at + 1])]  # local maxima
-        if not at.size:
-            return None
+        rows, bins = np.divmod(at, hi - lo)
+        bins += lo
+        at = rows * width + bins  # flat indices into the spectra
         w, g = self._w, self._g
         # the neighbourhood of every candidate in one gather: background, guard, peak and lobe from it
-        # (the band keeps w + 2 bins from either end of the spectrum, so it never reaches into another frame)
-        around = flat[at[:, None] + self._offsets]
-        if two_sided:
-            background = np.maximum(around[:, :w - g].mean(axis=1), around[:, w + g + 1:].mean(axis=1))
-        else:
-            background = (around.sum(axis=1) - around[:, w - g:w + g + 1].sum(axis=1)) * (1.0 / (2 * (w - g)))
+        # (the searched bins keep w + 1 bins from either end of a row, so it never reaches into another row)
+        around = spectra.ravel()[at[:, None] + self._offsets]
+        background = (around.sum(axis=1) - around[:, w - g:w + g + 1].sum(axis=1)) * (1.0 / (2 * (w - g)))
+        factor = self._prominence_off_factor
+        if average is not None:
+            weak = rows >= frames
+            two_sided = np.flatnonzero(weak & (bins >= band_lo))
+            if two_sided.size:
+                sides = around[two_sided]
+                background[two_sided] = np.maximum(sides[:, :w - g].mean(axis=1), sides[:, w + g + 1:].mean(axis=1))
+            factor = np.where(weak, self._weak_off_factor, factor)
         peak3 = around[:, w - 1:w + 2].sum(axis=1)
         lobe = around[:, w - 2:w + 3].sum(axis=1)
         # thresholds on linear powers first; logarithms only for the peaks that pass
-        factor = self._prominence_off_factor if off_factor is None else off_factor
         keep = (peak3 >= factor * background) & (lobe >= self._level_lobe_power)
-        if not keep.any():
-            return None
         keep = np.flatnonzero(keep)
-        at, peak3, background, lobe = at[keep], peak3[keep], background[keep], lobe[keep]
+        if not keep.size:
+            return None
+        rows, bins, peak3, background, lobe = rows[keep], bins[keep], peak3[keep], background[keep], lobe[keep]
         p_m, p_0, p_p = around[keep, w - 1], around[keep, w], around[keep, w + 1]
-        rows = at // width
         with np.errstate(divide="ignore", invalid="ignore"):
             prominence_db = 10 * np.log10(peak3 / (3 * background))
             level_db = 10 * np.log10(lobe * (self._scale / 2.0))
             l_m, l_0, l_p = np.log(p_m), np.log(p_0), np.log(p_p)
             denominator = l_m - 2 * l_0 + l_p
             delta = np.where(denominator < 0, 0.5 * (l_m - l_p) / np.where(denominator < 0, denominator, -1.0), 0.0)
-        frequency = (at - rows * width + self._pad_lo + delta) * self._df
-        return (rows.tolist(), frequency.tolist(), level_db.tolist(), prominence_db.tolist(), p_0.tolist())
-
-    def _process(self, frames: np.ndarray, first_index: int) -> list[Event]:
-        # scipy's pocketfft runs the frames of a batch side by side (SIMD): ≈ 30 % faster than numpy.fft here
-        spectrum = scipy.fft.rfft(frames * self._window, axis=1)[:, self._pad_lo:self._pad_hi]
-        power = spectrum.real**2
-        power += spectrum.imag**2
-        self.frames_processed += power.shape[0]
-        by_frame = self._candidates(power)
-        if self.config.weak_average_frames > 1 and self._may_squeal(first_index, power.shape[0]):
-            self._add_weak(power, by_frame, first_index // self._hop)
-        elif self.config.weak_average_frames > 1:
-            self._weak_tail = self._weak_tail[:0]
-        events: list[Event] = []
-        for r in range(power.shape[0]):
-            index = first_index + r * self._hop
-            if self._bad and self._is_masked(index, index + self._n):
-                # no information in this frame: the tracks hold their state, and are marked; bad samples
-                # that keep coming (more than one glitch's worth of frames) end them, never bridged
-                self.frames_skipped += 1
-                self._skip_run += 1
-                for track in self._tracks:
-                    track.degraded.add("nan")
-                if self._skip_run > self._max_skip_frames:
-                    events += self._close_all("nan")
-                continue
-            self._skip_run = 0
-            peaks = by_frame.get(r)
-            if peaks is None and not self._tracks and not self._dormant:
-                continue  # nothing sounds and nothing is open: no state to update
-            t_ns = self._segment_t0_ns + round((index + self._n / 2) * NS_PER_S / self._rate)
-            clipped = bool(self._clipped) and self._is_clipped(index, index + self._n)
-            events += self._update_tracks(t_ns, self._drop_harmonics(peaks) if peaks else [], clipped)
-        return events
+        frequency = (bins + self._pad_lo + delta) * self._df
+        return (rows.tolist(), (bins >= band_lo).tolist(), frequency.tolist(), level_db.tolist(),
+                prominence_db.tolist(), p_0.tolist())
 
     def _drop_harmonics(self, peaks: list[tuple[float, float, float, float]]) -> list:
         """Keep the strongest in-band peaks that are not harmonics (aliased too) of a stronger kept peak
