@@ -426,6 +426,18 @@ class McapSource(Source):
         return self._summary is not None
 
     @property
+    def time_span_ns(self) -> tuple[int, int] | None:
+        """(first, last) message log time from the summary, without reading a chunk; None when the file has no
+        chunk index (a window is then found by reading from the start) or no messages."""
+        summary = self._summary
+        if summary is None or not summary.chunk_indexes:
+            return None
+        if summary.statistics is not None and summary.statistics.message_count:
+            return summary.statistics.message_start_time, summary.statistics.message_end_time
+        return (min(c.message_start_time for c in summary.chunk_indexes),
+                max(c.message_end_time for c in summary.chunk_indexes))
+
+    @property
     def channels(self) -> dict[str, ChannelInfo]:
         """The channels: from the summary, else (a truncated or unindexed file) from a sequential scan of the
         file's Schema and Channel records; empty for a non-seekable stream before it is read."""

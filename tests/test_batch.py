@@ -3,6 +3,7 @@ one recording after the other; damaged recordings are reported by name; a rerun 
 
 from __future__ import annotations
 
+import itertools
 import json
 import pickle
 import re
@@ -17,11 +18,18 @@ from squealguard.recordings import example_file
 
 from squealguard.cli.main import main
 from squealguard.service.batch import (
+    WINDOW_FAILED,
     BatchOptions,
+    ReplayResult,
+    WindowPolicy,
     expand_recordings,
+    merge_windows,
     patch_cumulative_damage,
+    plan_windows,
+    recording_span_ns,
     replay_recording,
     run_batch,
+    write_result,
 )
 from squealguard.service.risk import wheel_risk
 from squealguard.service.store import EventStore, recording_fingerprint
@@ -348,3 +356,125 @@ def test_progress_gives_done_total_rate_and_eta_plain_on_a_pipe_in_place_on_a_tt
         assert "batch 1/2 recordings in 3 s" in first and "ETA 1 s" in first and "r0.mcap complete" in first, text
         assert "batch 2/2 recordings" in text and "r1.mcap failed" in text
         assert ("\r" in text and "\033[K" in text and text.endswith("\n")) if tty else "\r" not in text
+
+
+# -- time windows of long recordings (docs/batch.md) ---------------------------------------------
+FRAME_NS = 20_000_000  # the squeal detector's hop (20 ms)
+#: 45 s in 4 windows: edges at 11.24 s (inside the first squeal), 22.48 s (quiet, a hub-mode stretch) and 33.72 s
+#: (inside the second squeal); the third window's warm-up starts inside the first squeal
+WINDOWS = WindowPolicy(window_s=11.0, warmup_s=5.0)
+
+
+def _closed(events: list[dict], kind: str = "squeal") -> list[dict]:
+    return sorted((e for e in events if e["kind"] == kind and e["end_ns"] is not None), key=lambda e: e["start_ns"])
+
+
+@pytest.fixture(scope="module")
+def windowed(drives, cluster, tmp_path_factory: pytest.TempPathFactory):
+    path = tmp_path_factory.mktemp("windowed") / "store.db"
+    with EventStore(path) as store:
+        result = run_batch([drives["drive1"]], store, client=cluster, timeout_s=TIMEOUT_S, windows=WINDOWS)
+    return path, result
+
+
+def test_a_windowed_drive_gives_the_events_of_the_whole_drive(windowed, serial, drives) -> None:
+    path, result = windowed
+    (outcome,) = result.outcomes
+    assert (outcome.outcome, outcome.windows, outcome.detail) == ("complete", 4, None)
+    assert any("time windows" in n for n in result.notes)
+    whole = next(o for o in serial[1].outcomes if o.path == str(drives["drive1"]))
+    a, b = _closed(whole.events), _closed(outcome.events)
+    assert len(a) == len(b) == 3
+    for x, y in zip(a, b, strict=True):
+        assert abs(x["start_ns"] - y["start_ns"]) <= FRAME_NS and abs(x["end_ns"] - y["end_ns"]) <= FRAME_NS
+        assert y["data"]["frequency_hz"] == pytest.approx(x["data"]["frequency_hz"], rel=1e-3)
+        assert y["data"]["damage"] == pytest.approx(x["data"]["damage"], rel=1e-3)
+        assert y["data"]["resonant"] == x["data"]["resonant"]
+        assert y["data"]["application"] == x["data"]["application"]  # renumbered through the recording
+    assert outcome.damage_facts.damage == pytest.approx(whole.damage_facts.damage, rel=1e-3)
+    # nothing doubled at the edges: one id per event, no two squeal events over the same time
+    ids = [e["event_id"] for e in outcome.events]
+    assert len(ids) == len(set(ids))
+    assert all(p["end_ns"] < q["start_ns"] for p, q in itertools.pairwise(b))
+    hub_a, hub_b = _closed(whole.events, "hub_mode"), _closed(outcome.events, "hub_mode")
+    assert abs(len(hub_a) - len(hub_b)) <= 1 and hub_b
+    for y in hub_b:  # each window identifies on its own: the same mode, not the same stretches
+        assert min(abs(y["data"]["frequency_hz"] / x["data"]["frequency_hz"] - 1) for x in hub_a) < 5e-3
+    assert outcome.wheels["front"]["brake_applications"] == whole.wheels["front"]["brake_applications"] == 5
+    assert outcome.data_seconds == pytest.approx(whole.data_seconds, abs=1e-6)
+    with EventStore(path) as w, EventStore(serial[0]) as s:
+        (row,) = w.recordings()
+        assert (row.recording_id, row.status) == (whole.recording_id, "complete")
+        assert w.wheel_damage("front") == pytest.approx(whole.damage_facts.damage, rel=1e-3)
+        stats_w, stats_s = (next(r for r in st.recording_stats() if r["recording_id"] == row.recording_id)
+                            for st in (w, s))
+        assert stats_w["brake_applications"] == stats_s["brake_applications"]
+        assert stats_w["distance_km"] == pytest.approx(stats_s["distance_km"], rel=1e-9)
+
+
+def test_a_failed_window_makes_the_recording_partial_and_a_rerun_replays_it(drives, tmp_path) -> None:
+    recording = drives["drive1"]
+    rid = recording_fingerprint(recording, "sim-bicycle-01")
+    span = recording_span_ns(recording)
+    assert span is not None
+    plan = plan_windows(*span, 11.0, 5.0)
+    first = replay_recording(str(recording), rid, BatchOptions(), plan[0])  # one real window (0–11.24 s)
+    lost = [ReplayResult(str(recording), rid, "failed", "the task failed on Dask: KilledWorker", "KilledWorker",
+                         window=w) for w in plan[1:]]
+    merged = merge_windows([first, *lost])
+    assert merged.status == "partial" and merged.windows == 4
+    assert re.search(r"window 2/4 \(11\.2\d–22\.4\d s\) failed: the task failed", merged.detail)
+    assert WINDOW_FAILED in merged.detail
+    assert len([e for e in merged.events if e.kind == "squeal" and not e.is_open]) == 1  # the first window's
+    with EventStore(tmp_path / "store.db") as store:
+        outcome = write_result(store, merged)
+        assert outcome.outcome == "partial" and outcome.incomplete
+        assert store.recording(rid).status == "partial"
+        again = run_batch([recording], store, windows=WINDOWS)  # the rerun (serially here) replays it whole
+        assert [o.outcome for o in again.outcomes] == ["complete"] and again.outcomes[0].windows == 1
+    assert merge_windows(lost).status == "failed"
+
+
+def test_window_rule_splits_only_a_drive_that_would_end_the_batch_alone(drives) -> None:
+    minute = 60 * 10**9
+    policy = WindowPolicy(120.0, 20.0)
+    eight = {i: (0, 2 * minute) for i in range(8)}
+    assert policy.plan(eight, {i: 9 for i in eight}, 2) == {}  # eight equal drives: tasks enough
+    mixed = {0: (0, 8 * minute), 1: (0, minute), 2: (0, minute), 3: (0, minute)}
+    plan = policy.plan(mixed, {0: 8, 1: 1, 2: 1, 3: 1}, 2)
+    assert list(plan) == [0] and len(plan[0]) == 4
+    assert policy.plan(mixed, {0: 8, 1: 1, 2: 1, 3: 1}, 1) == {}  # one worker: never
+    assert WindowPolicy(0.0).plan(mixed, {0: 8, 1: 1, 2: 1, 3: 1}, 2) == {}
+    assert list(policy.plan({0: (0, 5 * minute)}, {0: 5}, 2)) == [0]  # more workers than recordings
+    assert policy.plan({0: (0, 2 * minute)}, {0: 2}, 2) == {}  # not longer than 1.5 windows
+    assert policy.plan({0: None, 1: (0, minute)}, {0: 80, 1: 1}, 2) == {}  # a CAN log (no span) stays whole
+    windows = plan[0]
+    assert windows[0].start_ns is None and windows[0].read_from_ns is None and windows[-1].end_ns is None
+    for p, q in itertools.pairwise(windows):
+        assert p.end_ns == q.start_ns and q.read_from_ns == q.start_ns - 20 * 10**9
+    assert recording_span_ns(drives["truncated"]) is None  # no chunk index: read whole
+    assert recording_span_ns(drives["drive1"]) is not None
+
+
+def test_a_window_is_read_through_the_chunk_index(drives) -> None:
+    from mcap.reader import make_reader
+    from squealguard.ingest.mcap_source import McapSource
+    from squealguard.ingest.source import TimeWindow
+
+    recording = drives["drive1"]
+    last = plan_windows(*recording_span_ns(recording), 11.0, 5.0)[-1]
+    source = McapSource(recording, window=TimeWindow(last.read_from_ns, None))
+    first_t = next(iter(source)).t0_ns
+    assert first_t >= last.read_from_ns
+    for _ in source:
+        pass
+    with recording.open("rb") as f:  # the chunks that end before the window's read start are never read
+        chunks = make_reader(f).get_summary().chunk_indexes
+    skipped = sum(c.chunk_length for c in chunks if c.message_end_time < last.read_from_ns)
+    assert skipped > 0.3 * recording.stat().st_size
+    assert source.bytes_read <= recording.stat().st_size - skipped
+
+
+def test_window_options_are_checked(drives, tmp_path, capsys) -> None:
+    assert main(["batch", str(drives["drive1"]), "--store", str(tmp_path / "s.db"), "--window-seconds", "-1"]) == 2
+    assert "--window-seconds" in capsys.readouterr().err

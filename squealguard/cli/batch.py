@@ -15,9 +15,12 @@ from squealguard.errors import UsageError
 from squealguard.service.assembly import default_store_path
 from squealguard.service.batch import (
     SCHEDULER_ENV,
+    WARMUP_S,
+    WINDOW_S,
     BatchOptions,
     BatchResult,
     RecordingOutcome,
+    WindowPolicy,
     dask_available,
     dask_client,
     default_workers,
@@ -36,7 +39,8 @@ examples:
   squealguard batch drives/ --scheduler-file /shared/scheduler.json
   squealguard batch drives/ --serial --json       one after the other, every outcome and event as JSON
 
-Each recording is replayed as one task (a LocalCluster on 127.0.0.1 by default, the scheduler of
+Each recording is replayed as one task (a long MCAP recording on Dask: several time windows, see
+--window-seconds) (a LocalCluster on 127.0.0.1 by default, the scheduler of
 --scheduler, --scheduler-file or ${SCHEDULER_ENV}; this process with --serial, --workers 1, one recording
 to replay, or without the dask extra). Only this
 process writes the event store, in the order of the recordings' paths. A rerun skips recordings already
@@ -69,6 +73,13 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="files of a directory to take (default: every file a reader handles by suffix)")
     add_recording_options(parser, config_help="vehicle and wheel description for every recording (default: each "
                                               "recording's metadata or its FILE.toml)")
+    parser.add_argument("--window-seconds", type=float, metavar="S", default=WINDOW_S,
+                        help=f"on Dask, replay a long MCAP recording as time windows of about S seconds when there "
+                             f"are more workers than recordings or it alone is longer than a worker's share of the "
+                             f"batch (default {WINDOW_S:g}; 0: never; docs/batch.md)")
+    parser.add_argument("--warmup-seconds", type=float, metavar="S", default=WARMUP_S,
+                        help=f"data replayed before each window's start so the detectors settle (default "
+                             f"{WARMUP_S:g})")
     parser.add_argument("--timeout", type=float, metavar="S", help="give up the batch after S seconds (Dask only)")
     add_json_option(parser, "print every recording's outcome and events as JSON")
     add_store_option(parser)
@@ -124,6 +135,9 @@ def run_batch_command(args: argparse.Namespace) -> int:
         raise UsageError("--scheduler and --scheduler-file exclude each other")
     if args.serial and (args.scheduler or args.scheduler_file):
         raise UsageError("--serial and --scheduler exclude each other")
+    if args.window_seconds < 0 or args.warmup_seconds < 0:
+        raise UsageError(f"--window-seconds and --warmup-seconds must be 0 or more, got {args.window_seconds:g} "
+                         f"and {args.warmup_seconds:g}")
     memory_limit = _memory_limit(args.memory_limit)
     store_path = args.store or default_store_path()
     recordings = expand_recordings(args.inputs, store_path, args.glob)
@@ -160,8 +174,10 @@ def run_batch_command(args: argparse.Namespace) -> int:
                     return None  # a cluster of one worker only adds its start: replay in this process
                 return dask_client(None, workers, memory_limit=memory_limit)
 
+            windows = WindowPolicy(args.window_seconds, args.warmup_seconds,
+                                   None if remote else args.workers or default_workers())
             result = run_batch(recordings, store, options, connect=connect, force=args.force,
-                               progress=progress, timeout_s=args.timeout, notes=notes)
+                               progress=progress, timeout_s=args.timeout, notes=notes, windows=windows)
         else:
             result = run_batch(recordings, store, options, force=args.force, progress=progress,
                                mode="serial", workers=1, notes=notes)
@@ -224,6 +240,8 @@ def format_batch(result: BatchResult, wheels: dict[str, tuple[dict, int]]) -> st
             text = f"{len(squeal)} squeal events ({resonant} resonant), damage {damage}"
             if o.data_seconds is not None and o.wall_seconds:
                 text += f", {o.data_seconds:.0f} s of data in {o.wall_seconds:.1f} s"
+                if o.windows > 1:
+                    text += f" ({o.windows} time windows)"
             if o.outcome == "partial":
                 text += f"; INPUT DAMAGED: {o.detail}"
             elif o.outcome == "skipped":
@@ -240,6 +258,8 @@ def format_batch(result: BatchResult, wheels: dict[str, tuple[dict, int]]) -> st
     for w in result.worker_memory():
         limit = w["memory_limit_bytes"]
         count = f"{w['recordings']} recording{'s' if w['recordings'] != 1 else ''}"
+        if w.get("windows"):
+            count += f" ({w['windows']} time window{'s' if w['windows'] != 1 else ''})"
         lines.append(f"worker {w['worker']}: {count}, peak memory "
                      f"{_bytes_text(w['peak_rss_bytes'])}" + (f" (limit {_bytes_text(limit)})" if limit else
                                                               " (no limit)"))

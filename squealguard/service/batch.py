@@ -111,6 +111,16 @@ LOCAL_CLUSTER_CONFIG: dict[str, Any] = {
 }
 #: Store statuses of a finished run: a rerun skips these recordings.
 FINISHED_STATUSES = ("complete", "partial")
+#: Time windows of long recordings (docs/batch.md): default window length and warm-up, in seconds.
+WINDOW_S = 120.0
+WARMUP_S = 20.0
+#: A squeal the later window detects in the last part of its warm-up (this fraction of it), and that the
+#: earlier window does not own, is taken from the later window: detected a frame after the edge there.
+WARMUP_RESCUE_FRACTION = 0.5
+#: In a recording's detail when one of its windows failed: a rerun replays the recording.
+WINDOW_FAILED = "not every time window was replayed: a rerun replays the recording"
+#: Two windows' squeal events overlapping in time within this relative frequency difference are one event.
+EDGE_FREQUENCY_TOLERANCE = 0.03
 
 
 # -- what a worker does ----------------------------------------------------------
@@ -152,6 +162,91 @@ class ReplayResult:
     wheel_unknowns: dict[str, str] = field(default_factory=dict)  # wheel → why its squeal could not be looked for
     peak_rss_bytes: int | None = None  # the worker process's peak resident memory so far (None: not known)
     memory_limit_bytes: int | None = None  # the Dask worker's memory limit (None: none, or not on Dask)
+    window: Window | None = None  # the time window this task replayed (None: the whole recording)
+    #: A window's run: wheel → distance covered before its start and before its end (km; None: no speed channel)
+    window_distance_km: dict[str, tuple[float | None, float | None]] = field(default_factory=dict)
+    data_first_ns: int | None = None  # time of the first item the run fed (a window's: after its read start)
+    data_last_ns: int | None = None  # time of the last item it fed
+    windows: int = 1  # how many windows the recording was replayed in (a merged result)
+    #: Each task behind a merged result: (worker, peak resident memory, memory limit)
+    tasks: list[tuple[str, int | None, int | None]] = field(default_factory=list)
+
+
+@dataclass(frozen=True)
+class Window:
+    """One time window of a long recording: the events it owns and what it reads (docs/batch.md).
+
+    The window owns the squeal events detected in ``[start_ns, end_ns)`` and the hub-mode identifications
+    reported (their quiet stretch ending) there; it reads from ``read_from_ns`` (``warmup_s`` before its start,
+    so that detectors, brake context and hub-mode identification settle) and runs past its end until the squeal
+    events and the brake application it owns have ended. None: the recording's start (first window) or end
+    (last window).
+    """
+
+    index: int
+    count: int
+    start_ns: int | None
+    end_ns: int | None
+    read_from_ns: int | None
+    first_ns: int  # the recording's first message time (for the text)
+
+    def owns(self, t_ns: int) -> bool:
+        return (self.start_ns is None or t_ns >= self.start_ns) and (self.end_ns is None or t_ns < self.end_ns)
+
+    @property
+    def span_s(self) -> tuple[float, float | None]:
+        """(start, end) in seconds from the recording's start (end None: to the end)."""
+        start = 0.0 if self.start_ns is None else (self.start_ns - self.first_ns) / NS_PER_S
+        return start, None if self.end_ns is None else (self.end_ns - self.first_ns) / NS_PER_S
+
+    def text(self) -> str:
+        start, end = self.span_s
+        return f"window {self.index + 1}/{self.count} ({start:g}–{'end' if end is None else f'{end:g}'} s)"
+
+
+class _WindowRun:
+    """The pipeline's ``stop_before`` for one window: notes each wheel's distance at the window's edges and
+    ends the input once it is past the end and nothing the window owns is unfinished."""
+
+    def __init__(self, window: Window, monitors: dict[str, Any]) -> None:
+        self.window = window
+        self.monitors = monitors
+        self.at_start: dict[str, float | None] | None = None if window.start_ns is not None else {
+            w: 0.0 for w in monitors}
+        self.at_end: dict[str, float | None] | None = None
+        self.first_ns: int | None = None
+        self.last_ns: int | None = None
+
+    def _distances(self) -> dict[str, float | None]:
+        return {w: m.context.distance_km for w, m in self.monitors.items()}
+
+    def __call__(self, t_ns: int) -> bool:
+        window = self.window
+        if self.at_start is None and t_ns >= window.start_ns:  # type: ignore[operator]
+            self.at_start = self._distances()
+        if window.end_ns is not None and t_ns >= window.end_ns:
+            if self.at_end is None:
+                self.at_end = self._distances()
+            if self._finished(window.end_ns):
+                return True
+        if self.first_ns is None:
+            self.first_ns = t_ns
+        self.last_ns = t_ns if self.last_ns is None else max(self.last_ns, t_ns)
+        return False
+
+    def _finished(self, end_ns: int) -> bool:
+        for monitor in self.monitors.values():
+            if any(t < end_ns for t in monitor.unfinished_detections_ns()):
+                return False
+            applications = monitor.context.applications
+            if applications and applications[-1].end_ns is None and applications[-1].start_ns < end_ns:
+                return False
+        return True
+
+    def distance_km(self) -> dict[str, tuple[float | None, float | None]]:
+        at_start = self.at_start or self._distances()  # never reached its start: it read nothing of its own
+        at_end = self.at_end or self._distances()
+        return {w: (at_start.get(w), at_end.get(w)) for w in self.monitors}
 
 
 def peak_rss_bytes() -> int | None:
@@ -189,8 +284,10 @@ def dask_setup(worker: Any = None) -> None:
     import squealguard.service.pipeline  # noqa: F401
 
 
-def replay_recording(path: str, recording_id: str, options: BatchOptions = BatchOptions()) -> ReplayResult:
-    """Run the pipeline over one recording without store and sinks (a Dask task, or the serial path).
+def replay_recording(path: str, recording_id: str, options: BatchOptions = BatchOptions(),
+                     window: Window | None = None) -> ReplayResult:
+    """Run the pipeline over one recording, or one time ``window`` of it, without store and sinks (a Dask task,
+    or the serial path); the coordinator merges a recording's windows (:func:`merge_windows`).
 
     Never raises for a bad recording: a file that cannot be read at all gives status ``failed``
     with the error message; a damaged one ``partial`` with what could be read.
@@ -198,7 +295,7 @@ def replay_recording(path: str, recording_id: str, options: BatchOptions = Batch
     wall0, cpu0 = time.perf_counter(), time.process_time()
     worker = f"{socket.gethostname()}:{os.getpid()}"
     try:
-        result = _replay(path, recording_id, options, wall0, worker)
+        result = _replay(path, recording_id, options, wall0, worker, window)
         result.cpu_seconds = time.process_time() - cpu0
     except KeyboardInterrupt:
         raise
@@ -212,6 +309,8 @@ def replay_recording(path: str, recording_id: str, options: BatchOptions = Batch
         result = ReplayResult(path, recording_id, "failed", detail, type(exc).__name__,
                               wall_seconds=time.perf_counter() - wall0, worker=worker)
     result.peak_rss_bytes, result.memory_limit_bytes = peak_rss_bytes(), _worker_memory_limit()
+    result.window = window
+    result.tasks = [(worker, result.peak_rss_bytes, result.memory_limit_bytes)]
     return result
 
 
@@ -229,8 +328,10 @@ def _worker_memory_limit() -> int | None:
     return int(limit) if limit else None
 
 
-def _replay(path: str, recording_id: str, options: BatchOptions, wall0: float, worker: str) -> ReplayResult:
+def _replay(path: str, recording_id: str, options: BatchOptions, wall0: float, worker: str,
+            window: Window | None = None) -> ReplayResult:
     from squealguard.errors import InputError
+    from squealguard.ingest.source import TimeWindow
     from squealguard.service.assembly import open_recording, run_info
     from squealguard.service.pipeline import Pipeline
 
@@ -238,7 +339,10 @@ def _replay(path: str, recording_id: str, options: BatchOptions, wall0: float, w
     if not recording.is_file():
         raise InputError(f"{path}: no such file")
     content = fingerprint(recording)
-    source, wheels, vehicle = open_recording(recording, options.config, options.mapping, options.dbc)
+    # a window is read from its warm-up start on, through the chunk index (ingest/mcap_source.py); its end is
+    # open: the run stops itself once past the window's end with nothing it owns unfinished (_WindowRun)
+    reading = None if window is None or window.read_from_ns is None else TimeWindow(window.read_from_ns, None)
+    source, wheels, vehicle = open_recording(recording, options.config, options.mapping, options.dbc, reading)
     seen = identity_recording_id(content, vehicle)
     if seen != recording_id:  # a remote worker that sees other bytes (or another sidecar) under this path
         raise InputError(f"{path}: the worker {worker} sees a different recording (content {content}, vehicle "
@@ -246,12 +350,15 @@ def _replay(path: str, recording_id: str, options: BatchOptions, wall0: float, w
                          "same paths")
     run = run_info(recording_id, vehicle, wheels, path, live=False)
     pipeline = Pipeline(source, wheels, run, None, None, [])
+    edges = None
+    if window is not None:
+        edges = pipeline.stop_before = _WindowRun(window, pipeline.monitors)
     with _one_blas_thread():
         result = pipeline.run()
     if result.interrupted:
         raise KeyboardInterrupt
     report = source.report
-    return ReplayResult(
+    out = ReplayResult(
         path, recording_id, "partial" if result.partial else "complete", result.detail, None, vehicle,
         wheel_ids={w: c.wheel_id for w, c in wheels.items()},
         brake_applications={w: int(state["brake_applications"]) for w, state in result.wheels.items()},
@@ -262,6 +369,227 @@ def _replay(path: str, recording_id: str, options: BatchOptions, wall0: float, w
         recording_start_ns=report.start_ns, recording_end_ns=report.end_ns, content_id=content,
         sketch=source.sketch.to_dict(), worker=worker, no_data_reason=result.no_data_reason,
         wheel_unknowns=dict(result.wheel_unknowns))
+    if edges is not None:
+        out.window_distance_km = edges.distance_km()
+        out.data_first_ns, out.data_last_ns = edges.first_ns, edges.last_ns
+    return out
+
+
+# -- time windows of long recordings -------------------------------------------------
+def recording_span_ns(path: str | Path) -> tuple[int, int] | None:
+    """(first, last) message time of an MCAP recording from its summary, without reading its chunks; None for
+    anything that cannot be split into windows (no chunk index: a truncated MCAP, CAN logs)."""
+    from squealguard.ingest.mcap_source import McapSource
+
+    if not str(path).lower().endswith(".mcap"):
+        return None  # CAN logs have no time index: a window would be found by reading from the start
+    try:
+        return McapSource(path).time_span_ns
+    except (SquealguardError, OSError, ValueError):
+        return None
+
+
+def plan_windows(first_ns: int, last_ns: int, window_s: float, warmup_s: float = WARMUP_S) -> list[Window]:
+    """The windows of a recording spanning ``first_ns``–``last_ns``: ``round(duration / window_s)`` of equal
+    length, edges on whole milliseconds; one window (the whole recording) when that rounds to fewer than 2."""
+    duration_ns = last_ns - first_ns
+    count = round(duration_ns / (window_s * NS_PER_S)) if window_s > 0 else 0
+    if count < 2:
+        return [Window(0, 1, None, None, None, first_ns)]
+    step_ms = duration_ns / count / 1e6
+    edges = [first_ns + round(k * step_ms) * 1_000_000 for k in range(1, count)]
+    warmup_ns = round(warmup_s * NS_PER_S)
+    out = []
+    for k in range(count):
+        start = edges[k - 1] if k > 0 else None
+        end = edges[k] if k < count - 1 else None
+        read_from = None if start is None or start - warmup_ns <= first_ns else start - warmup_ns
+        out.append(Window(k, count, start, end, read_from, first_ns))
+    return out
+
+
+@dataclass(frozen=True)
+class WindowPolicy:
+    """When a batch splits recordings into time windows (``batch --window-seconds``, docs/batch.md).
+
+    Only on Dask, never in-process (one process gains nothing from windows, and a serial run is the exact
+    whole-drive replay). A recording with a chunk index longer than 1.5 ``window_s`` is split when there are more
+    workers than recordings to replay, or when it alone is longer than the batch's share of one worker (its
+    whole duration over the workers): then one long drive would end the batch alone.
+    """
+
+    window_s: float = WINDOW_S  # 0: never split
+    warmup_s: float = WARMUP_S
+    workers: int | None = None  # the workers expected (None: ask the client)
+
+    def plan(self, spans: dict[int, tuple[int, int] | None], sizes: dict[int, int | None],
+             workers: int) -> dict[int, list[Window]]:
+        """Recording index → its windows, for the recordings to split (the others are whole)."""
+        if self.window_s <= 0 or workers < 2 or not spans:
+            return {}
+        durations = {i: (span[1] - span[0]) / NS_PER_S for i, span in spans.items() if span is not None}
+        if not durations:
+            return {}
+        # recordings without a span (CAN logs): their duration estimated by their size at the MCAPs' rate
+        known_bytes = sum(sizes.get(i) or 0 for i in durations) or 1
+        seconds_per_byte = sum(durations.values()) / known_bytes
+        total_s = sum(durations.get(i, (sizes.get(i) or 0) * seconds_per_byte) for i in spans)
+        share_s = total_s / workers
+        out = {}
+        for i, duration_s in durations.items():
+            if duration_s > 1.5 * self.window_s and (workers > len(spans) or duration_s > share_s):
+                first, last = spans[i]  # type: ignore[misc]
+                windows = plan_windows(first, last, self.window_s, self.warmup_s)
+                if len(windows) > 1:
+                    out[i] = windows
+        return out
+
+
+def merge_sketches(sketches: Iterable[dict[str, Any] | None]) -> dict[str, Any] | None:
+    """The sample sketch of a whole recording from its windows' (``SampleSketch.to_dict``): their points on the
+    coarsest step among them, coarsened as the whole run's would be (the same instants and values)."""
+    from squealguard.service.identity import SampleSketch
+
+    parts = [s for s in sketches if s]
+    if not parts:
+        return None
+    merged = SampleSketch(step_ns=max(int(s["step_ns"]) for s in parts))
+    for sketch in parts:
+        for channel, points in sketch["channels"].items():
+            target = merged.points.setdefault(channel, {})
+            target.update({int(t): v for t, v in points if int(t) % merged.step_ns == 0})
+    while any(len(p) > merged.max_points for p in merged.points.values()):
+        merged._coarser()
+    return merged.to_dict()
+
+
+def _same_squeal(a: Event, b: Event) -> bool:
+    """Two windows' versions of one squeal: same wheel and channel, overlapping in time, near in frequency."""
+    if a.wheel != b.wheel or a.channel != b.channel or a.end_ns is None or b.end_ns is None:
+        return False
+    if a.start_ns > b.end_ns or b.start_ns > a.end_ns:
+        return False
+    fa, fb = a.data.get("frequency_hz"), b.data.get("frequency_hz")
+    return fa is None or fb is None or abs(float(fa) - float(fb)) <= EDGE_FREQUENCY_TOLERANCE * max(fa, fb)
+
+
+def _detected_ns(event: Event) -> int:
+    return int(event.data.get("detected_ns") or event.start_ns)
+
+
+def merge_windows(results: Sequence[ReplayResult]) -> ReplayResult:
+    """One recording's result from its windows' (in window order): each event once, from the window that owns it.
+
+    A squeal event belongs to the window in which it was detected; one both edge windows claim (detected a
+    frame apart, on either side of the edge) is taken from the earlier window, and one neither claims
+    (detected just after the edge by the earlier window, just before it in the later one's warm-up) from the
+    later window. A hub-mode identification belongs to the window in which its quiet stretch ends; the first
+    hub-mode drift of a wheel is kept. Brake applications belong to the window in which they start; squeal
+    events, applications and identifications are renumbered through the recording. A failed window makes the
+    recording partial (all of them: failed), with the window named in the detail.
+    """
+    done = [r for r in results if r.status != "failed"]
+    first = results[0]
+    wall = sum(r.wall_seconds for r in results)
+    tasks = [t for r in results for t in r.tasks]
+    if not done:
+        detail = "; ".join(f"{r.window.text() if r.window else 'window'}: {r.detail}" for r in results)
+        return ReplayResult(first.path, first.recording_id, "failed", detail, first.error_type, wall_seconds=wall,
+                            worker=first.worker, windows=len(results), tasks=tasks,
+                            peak_rss_bytes=first.peak_rss_bytes, memory_limit_bytes=first.memory_limit_bytes)
+    events: list[Event] = []
+    applications: dict[str, list[dict[str, Any]]] = {}
+    counts: dict[str, int] = {}
+    distance: dict[str, float | None] = {}
+    squeal_number: dict[str, int] = {}
+    hub_number: dict[tuple[str, str], int] = {}
+    drift_seen: set[str] = set()
+    details: list[str] = []
+    issues: list[str] = []
+    taken_before: list[Event] = []  # the squeal events taken from the previous window (closed)
+    previous_failed = False
+    for result in results:
+        window = result.window
+        assert window is not None
+        if result.status == "failed":
+            details.append(f"{window.text()} failed: {result.detail}")
+            taken_before, previous_failed = [], True
+            continue
+        if result.status == "partial":
+            details.append(f"{window.text()}: {result.detail or 'input damaged'}")
+        issues.extend(i for i in result.issues if i not in issues)
+        start = window.start_ns if window.start_ns is not None else -math.inf
+        # brake applications: owned by start; a window's local number → the recording's
+        renumber: dict[str, dict[int, int]] = {}
+        for wheel, rows in result.applications.items():
+            warm = sum(1 for r in rows if r["start_ns"] < start)
+            offset = counts.get(wheel, 0)
+            renumber[wheel] = {int(r["index"]): offset + int(r["index"]) - warm for r in rows}
+            owned = [r | {"index": renumber[wheel][int(r["index"])]} for r in rows if window.owns(int(r["start_ns"]))]
+            applications.setdefault(wheel, []).extend(owned)
+            counts[wheel] = offset + len(owned)
+        for wheel, (at_start, at_end) in result.window_distance_km.items():
+            part = None if at_end is None else at_end - (at_start or 0.0)  # None before: nothing read yet
+            distance[wheel] = None if part is None or (wheel in distance and distance[wheel] is None) else \
+                (distance.get(wheel) or 0.0) + part
+        # squeal events: which of this window's are taken (by their closed version)
+        closed = {(e.channel, e.data.get("index")): e for e in result.events if e.kind == "squeal" and not e.is_open}
+        rescue_from = start - WARMUP_RESCUE_FRACTION * (window.start_ns - window.read_from_ns) \
+            if window.start_ns is not None and window.read_from_ns is not None and not previous_failed else start
+        taken: dict[tuple[str, Any], int] = {}
+        for key, event in closed.items():
+            detected = _detected_ns(event)
+            if not (rescue_from <= detected and (window.end_ns is None or detected < window.end_ns)):
+                continue
+            if any(_same_squeal(event, other) for other in taken_before):
+                continue  # the earlier window has it (it saw it open before the edge)
+            squeal_number[event.wheel] = squeal_number.get(event.wheel, -1) + 1
+            taken[key] = squeal_number[event.wheel]
+        taken_now = []
+        for event in result.events:
+            if event.kind == "squeal":
+                key = (event.channel, event.data.get("index"))
+                if key not in taken:
+                    continue
+                values: dict[str, Any] = {"index": taken[key]}
+                application = event.data.get("application")
+                if application is not None and event.wheel in renumber:
+                    values["application"] = renumber[event.wheel].get(int(application), application)
+                event = replace(event, data={**event.data, **values})
+                if not event.is_open:
+                    taken_now.append(event)
+            elif event.kind == "hub_mode_drift":
+                if event.wheel in drift_seen or not window.owns(event.end_ns or event.start_ns):
+                    continue
+                drift_seen.add(event.wheel)
+            else:  # hub_mode: owned where its quiet stretch ends (where it is reported)
+                if not window.owns(event.end_ns or event.start_ns):
+                    continue
+                number = hub_number[(event.wheel, event.kind)] = hub_number.get((event.wheel, event.kind), -1) + 1
+                event = replace(event, data={**event.data, "index": number})
+            events.append(event)
+        taken_before, previous_failed = taken_now, False
+    last, head = results[-1], done[0]
+    if len(done) < len(results):
+        details.append(WINDOW_FAILED)
+    partial = len(done) < len(results) or any(r.status == "partial" for r in done)
+    unknown_everywhere = set.intersection(*(set(r.wheel_unknowns) for r in done))
+    return ReplayResult(
+        first.path, first.recording_id, "partial" if partial else "complete", "; ".join(details) or None, None,
+        head.vehicle, wheel_ids=head.wheel_ids, brake_applications=counts, applications=applications,
+        distance_km={w: distance.get(w) for w in head.wheel_ids}, events=events, issues=issues,
+        data_seconds=((last.data_last_ns - first.data_first_ns) / NS_PER_S
+                      if last.status != "failed" and first.status != "failed"
+                      and last.data_last_ns is not None and first.data_first_ns is not None
+                      else sum(r.data_seconds for r in done)),
+        wall_seconds=wall, recording_start_ns=head.recording_start_ns,
+        recording_end_ns=done[-1].recording_end_ns, content_id=head.content_id,
+        sketch=merge_sketches(r.sketch for r in done), worker=head.worker,
+        cpu_seconds=sum(r.cpu_seconds for r in results),
+        no_data_reason=None if any(r.no_data_reason is None for r in done) else head.no_data_reason,
+        wheel_unknowns={w: head.wheel_unknowns[w] for w in sorted(unknown_everywhere)},
+        peak_rss_bytes=max((r.peak_rss_bytes or 0 for r in results), default=0) or None,
+        memory_limit_bytes=head.memory_limit_bytes, windows=len(results), tasks=tasks)
 
 
 # -- what the coordinator does -----------------------------------------------------
@@ -353,6 +681,8 @@ class RecordingOutcome:
     no_data_reason: str | None = None  # the run read no data (a DBC that matches nothing …): everything unknown
     peak_rss_bytes: int | None = None  # the worker's peak memory after this task (BatchResult.worker_memory)
     memory_limit_bytes: int | None = None  # the Dask worker's memory limit (None: none, or not on Dask)
+    windows: int = 1  # time windows it was replayed in (docs/batch.md)
+    tasks: list[tuple[str, int | None, int | None]] = field(default_factory=list)  # (worker, peak, limit) per task
 
     @property
     def name(self) -> str:
@@ -387,7 +717,7 @@ class RecordingOutcome:
             "recording": self.path, "recording_id": self.recording_id, "outcome": self.outcome,
             "detail": self.detail, "issues": self.issues, "warnings": self.warnings, "vehicle": self.vehicle,
             "data_seconds": self.data_seconds, "wall_seconds": self.wall_seconds,
-            "cpu_seconds": self.cpu_seconds, "worker": self.worker,
+            "cpu_seconds": self.cpu_seconds, "worker": self.worker, "windows": self.windows,
             "complete": not self.incomplete if self.outcome != "skipped" else None,
             "no_data_reason": self.no_data_reason,
             "squeal_events": None if unread else len(squeal),
@@ -470,7 +800,8 @@ def write_result(store: EventStore, result: ReplayResult, size_bytes: int | None
     if result.status == "failed":
         return RecordingOutcome(result.path, result.recording_id, "failed", result.detail, result.issues,
                                 wall_seconds=result.wall_seconds, worker=result.worker,
-                                peak_rss_bytes=result.peak_rss_bytes, memory_limit_bytes=result.memory_limit_bytes)
+                                peak_rss_bytes=result.peak_rss_bytes, memory_limit_bytes=result.memory_limit_bytes,
+                                windows=result.windows, tasks=result.tasks)
     rid = result.recording_id
     prior = {wheel: store.wheel_damage(wheel_id, rid) for wheel, wheel_id in result.wheel_ids.items()}
     prior_unknown = {wheel: store.wheel_unknown_damage_events(wheel_id, rid)
@@ -508,7 +839,7 @@ def write_result(store: EventStore, result: ReplayResult, size_bytes: int | None
     return RecordingOutcome(result.path, rid, result.status, result.detail, result.issues, warnings,
                             result.vehicle, wheels, stored, result.data_seconds, result.wall_seconds, result.worker,
                             result.cpu_seconds, same, result.no_data_reason, result.peak_rss_bytes,
-                            result.memory_limit_bytes)
+                            result.memory_limit_bytes, result.windows, result.tasks)
 
 
 # -- the batch ---------------------------------------------------------------------
@@ -542,13 +873,17 @@ class BatchResult:
         Dask worker's, None when it has none: this process, or a worker without one) and its recordings."""
         workers: dict[str, dict[str, Any]] = {}
         for o in self.processed:
-            if not o.worker:
-                continue
-            entry = workers.setdefault(o.worker, {"worker": o.worker, "peak_rss_bytes": None, "recordings": 0,
-                                                  "memory_limit_bytes": o.memory_limit_bytes})
-            entry["recordings"] += 1
-            if o.peak_rss_bytes is not None:
-                entry["peak_rss_bytes"] = max(entry["peak_rss_bytes"] or 0, o.peak_rss_bytes)
+            seen: set[str] = set()
+            for worker, peak, limit in o.tasks or [(o.worker or "", o.peak_rss_bytes, o.memory_limit_bytes)]:
+                if not worker:
+                    continue
+                entry = workers.setdefault(worker, {"worker": worker, "peak_rss_bytes": None, "recordings": 0,
+                                                    "windows": 0, "memory_limit_bytes": limit})
+                entry["recordings"] += worker not in seen
+                entry["windows"] += o.windows > 1  # tasks that were one time window of a recording
+                seen.add(worker)
+                if peak is not None:
+                    entry["peak_rss_bytes"] = max(entry["peak_rss_bytes"] or 0, peak)
         return [workers[w] for w in sorted(workers)]
 
     def as_dict(self, with_events: bool = True) -> dict[str, Any]:
@@ -606,6 +941,8 @@ def _skip_reason(row: RecordingRow | None, force: bool, read_data: bool = True) 
         return None  # its run read nothing (a DBC that matched nothing …): another try may read it
     if row.status == "partial" and row.detail and "interrupted" in row.detail:
         return None  # a run stopped by Ctrl-C: not a property of the file
+    if row.status == "partial" and row.detail and WINDOW_FAILED in row.detail:
+        return None  # a window's task failed (its worker lost, the timeout): not a property of the file
     return f"skipped, already {row.status} in the store" + (f" ({row.detail})" if row.detail else "")
 
 
@@ -615,14 +952,17 @@ ProgressFn = Callable[[int, int, RecordingOutcome], None]
 def run_batch(recordings: Sequence[Path], store: EventStore, options: BatchOptions = BatchOptions(), *,
               client: Any = None, connect: Callable[[int], Any] | None = None, force: bool = False,
               progress: ProgressFn | None = None, timeout_s: float | None = None, mode: str | None = None,
-              workers: int | None = None, scheduler: str | None = None, notes: Sequence[str] = ()) -> BatchResult:
+              workers: int | None = None, scheduler: str | None = None, notes: Sequence[str] = (),
+              windows: WindowPolicy | None = None) -> BatchResult:
     """Replay ``recordings`` into ``store``: on a Dask ``client``, or on the one ``connect(tasks)`` yields
     (a context manager like :func:`dask_client`, entered only when there is something to replay),
     else serially in this process.
 
     Results are written in the order of ``recordings`` as soon as every earlier one is written.
     ``timeout_s`` bounds the whole batch on Dask: recordings not finished by then are reported as
-    failed (and not stored), the others are written.
+    failed (and not stored), the others are written. On Dask, ``windows`` decides which long recordings are
+    replayed as several time windows (:class:`WindowPolicy`; None: none is); ``connect`` is then called with
+    the number of tasks, windows included.
     """
     from squealguard.service.assembly import recording_vehicle
 
@@ -675,14 +1015,38 @@ def run_batch(recordings: Sequence[Path], store: EventStore, options: BatchOptio
             continue
         todo.append((index, text, rid, size))
 
-    context = connect(len(todo)) if connect is not None and todo and client is None else None
+    spans: dict[int, tuple[int, int] | None] = {}
+    if windows is not None and windows.window_s > 0 and todo and (client is not None or connect is not None):
+        spans = {index: recording_span_ns(text) for index, text, _, _ in todo}
+    sizes = {index: size for index, _, _, size in todo}
+
+    def planned(count: int | None) -> dict[int, list[Window]]:
+        plan = windows.plan(spans, sizes, count or 1) if windows is not None and spans else {}
+        if plan:
+            notes.append(f"{len(plan)} long recording{'s' if len(plan) > 1 else ''} replayed in time windows "
+                         f"({sum(len(w) for w in plan.values())} windows of about {windows.window_s:g} s, "  # type: ignore[union-attr]
+                         f"{windows.warmup_s:g} s warm-up each; docs/batch.md)")  # type: ignore[union-attr]
+        return plan
+
+    def dask_workers(client: Any) -> int:
+        return (windows.workers if windows is not None and windows.workers else None) or len(
+            client.scheduler_info().get("workers", {})) or 1
+
+    context = None
+    plan: dict[int, list[Window]] = {}
+    if connect is not None and todo and client is None:
+        expected = windows.workers if windows is not None else None
+        plan = planned(expected) if expected else {}
+        context = connect(len(todo) + sum(len(w) - 1 for w in plan.values()))
     if client is not None and todo:
-        _run_on_dask(client, todo, store, options, done, timeout_s)
+        _run_on_dask(client, todo, store, options, done, timeout_s, planned(dask_workers(client)))
         mode = mode or "dask"
     elif context is not None:
         with context as (client, mode, workers):
             scheduler = scheduler or client.scheduler.address
-            _run_on_dask(client, todo, store, options, done, timeout_s)
+            if not plan and windows is not None and not windows.workers:  # a scheduler's workers: known now
+                plan = planned(dask_workers(client))
+            _run_on_dask(client, todo, store, options, done, timeout_s, plan)
     else:
         if (connect is not None or client is not None) and not todo:
             mode = "none"
@@ -700,20 +1064,37 @@ def run_batch(recordings: Sequence[Path], store: EventStore, options: BatchOptio
 
 def _run_on_dask(client: Any, todo: list[tuple[int, str, str, int | None]], store: EventStore,
                  options: BatchOptions, done: Callable[[int, RecordingOutcome], None],
-                 timeout_s: float | None) -> None:
+                 timeout_s: float | None, plan: dict[int, list[Window]] | None = None) -> None:
     from distributed import as_completed
 
+    plan = plan or {}
     futures = {}
     batch = uuid.uuid4().hex[:8]  # two batches on one scheduler never share a task
+    tasks: list[tuple[float, int, int, str, str, Window | None]] = []  # (bytes to read, index, window, ...)
+    for index, text, rid, size in todo:
+        if index not in plan:
+            tasks.append((float(size or 0), index, 0, text, rid, None))
+            continue
+        tasks.extend((float(size or 0) / w.count, index, w.index, text, rid, w) for w in plan[index])
     # largest first (Dask runs tasks of one client in submission order): a long drive does not end the batch alone
-    for index, text, rid, size in sorted(todo, key=lambda t: (-(t[3] or 0), t[0])):
-        future = client.submit(replay_recording, text, rid, options, key=f"squealguard-replay-{batch}-{index}-{rid}",
-                               pure=False, retries=0)
-        futures[future.key] = (future, index, text, rid, size)
+    for _, index, part, text, rid, window in sorted(tasks, key=lambda t: (-t[0], t[1], t[2])):
+        suffix = "" if window is None else f"-w{part}"
+        future = client.submit(replay_recording, text, rid, options, window,
+                               key=f"squealguard-replay-{batch}-{index}{suffix}-{rid}", pure=False, retries=0)
+        futures[future.key] = (future, index, text, rid, window)
     order = [index for index, *_ in todo]
     info = {index: (text, rid, size) for index, text, rid, size in todo}
     results: dict[int, ReplayResult] = {}
+    parts: dict[int, dict[int, ReplayResult]] = {index: {} for index in plan}
     position = 0
+
+    def arrived(index: int, result: ReplayResult) -> None:
+        if index not in plan:
+            results[index] = result
+            return
+        parts[index][result.window.index if result.window else 0] = result
+        if len(parts[index]) == len(plan[index]):
+            results[index] = merge_windows([parts[index][k] for k in range(len(plan[index]))])
 
     def write_ready() -> None:
         nonlocal position
@@ -725,20 +1106,25 @@ def _run_on_dask(client: Any, todo: list[tuple[int, str, str, int | None]], stor
     try:
         try:
             for future in as_completed([f for f, *_ in futures.values()], timeout=timeout_s):
-                _, index, text, rid, _ = futures[future.key]
+                _, index, text, rid, window = futures[future.key]
                 try:
-                    results[index] = future.result()
+                    result = future.result()
                 except Exception as exc:  # the worker died (KilledWorker) or the task could not run
-                    results[index] = ReplayResult(text, rid, "failed", f"{text}: the task failed on Dask: "
-                                                  f"{type(exc).__name__}: {exc}", type(exc).__name__)
+                    result = ReplayResult(text, rid, "failed", f"{text}: the task failed on Dask: "
+                                          f"{type(exc).__name__}: {exc}", type(exc).__name__, window=window)
                 future.release()
+                arrived(index, result)
                 write_ready()
         except TimeoutError:
             written = set(order[:position])
-            for index, text, rid, _ in todo:
-                if index not in results and index not in written:
-                    results[index] = ReplayResult(text, rid, "failed", f"{text}: not finished within the batch's "
-                                                  f"timeout of {timeout_s:g} s", "TimeoutError")
+            late = f"not finished within the batch's timeout of {timeout_s:g} s"
+            for _, index, text, rid, window in futures.values():
+                if index in results or index in written:
+                    continue
+                if window is None:
+                    results[index] = ReplayResult(text, rid, "failed", f"{text}: {late}", "TimeoutError")
+                elif window.index not in parts[index]:
+                    arrived(index, ReplayResult(text, rid, "failed", late, "TimeoutError", window=window))
             write_ready()
     finally:
         for future, *_ in futures.values():

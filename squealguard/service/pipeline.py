@@ -107,12 +107,17 @@ class Pipeline:
         Pace the replay by the recording's clock.
     progress
         Called with (data seconds, events so far) about every second of data.
+    stop_before
+        Called with each item's time before the item is fed; True ends the input there, as if the source
+        had ended (a batch's time window: ``squealguard.service.batch``, docs/batch.md).
     """
 
     def __init__(self, source: Source, wheels: dict[str, WheelConfig], run: RunInfo, store: EventStore | None,
                  recording_id: str | None, sinks: list[Sink] | None = None, realtime: bool = False,
-                 progress: Callable[[float, int], None] | None = None) -> None:
+                 progress: Callable[[float, int], None] | None = None,
+                 stop_before: Callable[[int], bool] | None = None) -> None:
         self.source = source
+        self.stop_before = stop_before
         self.store = store
         self.recording_id = recording_id
         self.sinks = list(sinks or [])
@@ -263,6 +268,8 @@ class Pipeline:
         wall_start = time.perf_counter()
         for item in self.source:
             t_ns = item.t0_ns if isinstance(item, SampleBlock) else item.start_ns
+            if self.stop_before is not None and self.stop_before(t_ns):
+                break
             if self._first_ns is None:
                 self._first_ns = t_ns
                 wall_start = time.perf_counter()

@@ -92,6 +92,11 @@ class WheelMonitor:
         else:
             self.hub_mode.resume()
 
+    def unfinished_detections_ns(self) -> list[int]:
+        """Detection times of the squeal events still open or waiting for their post-roll (a batch window
+        runs on until those it owns are closed)."""
+        return [int(e.data.get("detected_ns") or e.start_ns) for e in (*self._open.values(), *self._pending_close)]
+
     @staticmethod
     def _key(event: Event) -> tuple[str, int]:
         return event.channel, int(event.data["index"])
