@@ -70,6 +70,7 @@ from squealguard.twin.fatigue import (
     damage_from_stress,
     static_twist_rad,
 )
+from squealguard.twin.operating_path import values_along_path
 from squealguard.twin.operating_point import operating_point
 from squealguard.twin.sensors import twist_per_sensor_displacement
 from squealguard.twin.sn_library import SN_CURVE_NAMES, sn_alternatives
@@ -96,6 +97,11 @@ LINE_WINDOW_S = 0.2  # line_amplitudes: the analysis window of each 0.1 s bin (�
 LINE_HALF_WIDTH_HZ = 3.0  # the tone is looked for this close to the tracked frequency
 LINE_NOISE_HZ = (12.0, 40.0)  # the noise beside the tone: offsets outside the main lobe, inside the hub mode
 LINE_CHUNK_BINS = 64  # line_amplitudes transforms this many bins at a time
+# the predicted twist's gain along an event (twin.operating_path): gradient steps of (pressure bar, speed km/h,
+# temperature °C), the relative error accepted at each checked bin and the longest interval between checks
+PREDICTED_GAIN_STEPS = np.array([0.05, 0.05, 0.1])
+PREDICTED_GAIN_TOLERANCE = 1e-3
+PREDICTED_GAIN_MAX_SPAN = 64
 
 
 @dataclass
@@ -777,18 +783,44 @@ class TwinStage:
         return float(np.ptp(pressure)) / (STEADY_PRESSURE_RELATIVE * float(np.mean(np.abs(pressure)))
                                           + STEADY_PRESSURE_BAR)
 
+    def _twist_per_caliper_accel(self, point: np.ndarray) -> float:
+        """The twin's predicted twist per caliper acceleration (rad per m/s²) at an operating point
+        (pressure bar, speed km/h, temperature °C; NaN: unknown); NaN where the twin has no answer."""
+        state = tuple(None if not math.isfinite(v) else float(v) for v in point)
+        params = self._params_at(*state)
+        if params is None:
+            return math.nan
+        try:
+            modal = modal_analysis(params, self.config.hub_row)
+            response = modal.hub_response(modal.critical_mode)
+            shape = modal.critical_mode.shape
+            per_displacement = abs(twist_per_sensor_displacement(  # the sensor model's row (twin.sensors)
+                self.config.caliper_sensor, params, shape / shape[0], response.q_h_per_unit_q1))
+        except ParameterError:  # no twin answer at this operating point: no prediction here
+            return math.nan
+        return per_displacement / modal.critical_mode.angular_frequency_rad_per_s**2
+
     def _predicted(self, event: Event, start: int, end: int, band: tuple[float, float],
                    notes: list[str], why: list[str] | None = None) -> float | None:
+        """The twin-only predicted twist: each 0.1 s bin's caliper amplitude times the twin's gain at the bin's
+        operating point, the robust peak of the squeal's steady plateau.
+
+        Which bins count (steady pressure, the plateau within 3 dB of the loudest) does not depend on the gain,
+        so the gain is found for those bins only, along the event's path of operating points
+        (``twin.operating_path``: exact modal analyses at a few anchors with their gradients, cubic Hermite in
+        between, checked within ``PREDICTED_GAIN_TOLERANCE``) instead of one modal analysis per bin.
+        """
         why = [] if why is None else why
         pieces = self.caliper.extract(start, end)
         if not pieces:
             notes.append("no caliper accelerometer samples: no predicted twist")
             why.append("no caliper accelerometer data in the event window")
             return None
-        sensor = self.config.caliper_sensor  # its model's row (twin.sensors, docs/sensors.md)
-        bins: list[tuple[float, float, float]] = []  # (caliper amplitude, predicted twist, unsteadiness) per bin
+        # per bin: caliper amplitude, unsteadiness, operating point (pressure, speed, temperature; NaN: unknown)
+        amplitudes: list[float] = []
+        unsteadiness: list[float] = []
+        points: list[tuple[float, float, float]] = []
         impacted = False
-        cache: dict[tuple, float] = {}
         for t0_ns, rate, samples in pieces:
             if band[1] >= rate / 2:
                 continue
@@ -800,49 +832,46 @@ class TwinStage:
                 t_ns = t0_ns + round((i + step / 2) * NS_PER_S / rate)
                 if not start <= t_ns <= end:
                     continue
+                state = self._context_at(t_ns)  # without pressure or speed: no operating point, no prediction
+                chunk, hit = acceleration_envelope[i:i + step], impacts[i:i + step]
+                impacted = impacted or (hit.mean() > 0.05 and None not in state[:2])
+                if hit.mean() > IMPACT_BIN_FRACTION:
+                    continue
                 half_ns = round(step / 2 * NS_PER_S / rate)
-                unsteadiness = self._unsteadiness(t_ns - half_ns, t_ns + half_ns)
-                state = self._context_at(t_ns)
-                key = tuple(None if v is None else round(v, 2) for v in state)
-                if key not in cache:
-                    params = self._params_at(*state)
-                    if params is None:
-                        cache[key] = float("nan")
-                    else:
-                        try:
-                            modal = modal_analysis(params, self.config.hub_row)
-                            response = modal.hub_response(modal.critical_mode)
-                            shape = modal.critical_mode.shape
-                            per_displacement = abs(twist_per_sensor_displacement(
-                                sensor, params, shape / shape[0], response.q_h_per_unit_q1))
-                        except ParameterError:  # no twin answer at this operating point: no prediction here
-                            cache[key] = float("nan")
-                            continue
-                        omega = modal.critical_mode.angular_frequency_rad_per_s
-                        cache[key] = per_displacement / omega**2
-                gain = cache[key]
-                if math.isfinite(gain):
-                    chunk, hit = acceleration_envelope[i:i + step], impacts[i:i + step]
-                    impacted = impacted or hit.mean() > 0.05
-                    if hit.mean() > IMPACT_BIN_FRACTION:
-                        continue
-                    amplitude = float(np.median(chunk[~hit]))
-                    bins.append((amplitude, gain * amplitude, unsteadiness))
+                unsteadiness.append(self._unsteadiness(t_ns - half_ns, t_ns + half_ns))
+                amplitudes.append(float(np.median(chunk[~hit])))
+                points.append(tuple(math.nan if v is None else v for v in state))
         if impacted:
             notes.append("predicted twist: an impact's ring-down left out")
-        if not bins:
+        amplitude = np.asarray(amplitudes)
+        steadiness = np.asarray(unsteadiness)
+        usable = np.ones(amplitude.size, dtype=bool)  # bins with an operating point the twin answers at
+        gains = np.full(amplitude.size, np.nan)
+        chosen = np.zeros(amplitude.size, dtype=bool)
+        while np.any(usable):
+            steadiest = float(steadiness[usable].min())
+            # the squeal's plateau: bins within 3 dB of the loudest (the onset and decay, at operating points
+            # still changing with the pressure, say little and can mislead near resonance)
+            chosen = usable & (steadiness <= max(1.0, steadiest))
+            chosen &= amplitude >= amplitude[chosen].max() / math.sqrt(2)
+            index = np.flatnonzero(chosen & ~np.isfinite(gains))
+            if index.size:
+                found = values_along_path(np.asarray(points)[index], self._twist_per_caliper_accel,
+                                          PREDICTED_GAIN_STEPS, PREDICTED_GAIN_TOLERANCE, PREDICTED_GAIN_MAX_SPAN)
+                gains[index] = found.values
+            missing = chosen & ~np.isfinite(gains)
+            if not np.any(missing):
+                break
+            usable &= ~missing  # the twin has no answer there: choose again without those bins
+        if not np.any(usable):
             if all(band[1] >= rate / 2 for _, rate, _ in pieces):
                 why.append(f"the caliper accelerometer cannot carry {band[1]:g} Hz")
             else:
                 why.append("no operating point (brake pressure or wheel speed unknown)")
             return None
-        steadiest = min(u for _, _, u in bins)
-        if steadiest > 1.0:
+        if float(steadiness[usable].min()) > 1.0:
             notes.append("brake pressure never steady during the event: predicted twist from the steadiest 0.1 s")
-        bins = [b for b in bins if b[2] <= max(1.0, steadiest)]
-        # the squeal's plateau: bins within 3 dB of the loudest (the onset and decay, at operating points
-        # still changing with the pressure, say little and can mislead near resonance); the robust peak of
-        # them, as of the measured twist (a squeal sweeping off the hub–rim mode twists most at one end of
-        # its plateau; an impact's ring-down that the mask left partly in is an outlier of the local trend)
-        loudest = max(a for a, _, _ in bins)
-        return robust_peak(np.array([q for a, q, _ in bins if a >= loudest / math.sqrt(2)]))
+        # the robust peak of the plateau, as of the measured twist (a squeal sweeping off the hub–rim mode twists
+        # most at one end of its plateau; an impact's ring-down that the mask left partly in is an outlier of the
+        # local trend)
+        return robust_peak(gains[chosen] * amplitude[chosen])
