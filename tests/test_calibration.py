@@ -5,6 +5,8 @@ The drives' caliper signal comes from the axial sensor model (tests/support/virt
 
 from __future__ import annotations
 
+import contextlib
+import io
 import json
 
 import numpy as np
@@ -12,6 +14,7 @@ import pytest
 from squealguard.twin.calibration import CalibrationError, TransferCalibration, estimate_transfer
 
 from squealguard.cli.main import main
+from squealguard.cli.replay import format_summary
 from squealguard.errors import InputError, UsageError
 from squealguard.service.risk import risk_from_life
 from squealguard.service.virtual_sensor import (
@@ -110,3 +113,73 @@ def test_bad_calibrations_are_one_clear_error(tmp_path, calibrated):
     mismatch = {"sensors": {"caliper": {"mount": "pad", "direction": "radial", "calibration": str(calibrated["out"])}}}
     with pytest.raises(UsageError, match="learnt with the caliper sensor caliper, axial"):
         wheel_config("front", None, mismatch, origin=str(tmp_path / "bike.toml"))
+
+
+def _caliper(calibrated, **keys) -> dict:
+    return {"mount": "caliper", "direction": "axial", "calibration": str(calibrated["out"]), **keys}
+
+
+def test_a_calibration_of_another_wheel_is_refused_naming_the_file_and_both_ids(tmp_path, calibrated, capsys):
+    origin = str(tmp_path / "bike.toml")
+    with pytest.raises(UsageError) as refused:
+        wheel_config("front", None, {"wheel_id": "bike-12/front", "sensors": {"caliper": _caliper(calibrated)}},
+                     origin=origin)
+    message = str(refused.value)
+    assert "\n" not in message and str(calibrated["out"]) in message
+    assert "learnt on wheel 'front', not on this wheel 'bike-12/front'" in message
+    assert "calibration_wheel_id = 'front'" in message  # the override, named
+    # accepted only by naming the calibration's wheel id, which must be the file's
+    accepted = wheel_config("front", None, {"wheel_id": "bike-12/front", "sensors": {
+        "caliper": _caliper(calibrated, calibration_wheel_id="front")}}, origin=origin)
+    assert accepted.calibration.accepted_for == "bike-12/front"
+    assert accepted.describe()["virtual_sensor_calibration"]["wheel_id"] == "front"
+    with pytest.raises(UsageError, match=r"calibration_wheel_id = 'rear', but the calibration .* was learnt on wheel "
+                                         r"'front'"):
+        wheel_config("front", None, {"wheel_id": "bike-12/front", "sensors": {
+            "caliper": _caliper(calibrated, calibration_wheel_id="rear")}}, origin=origin)
+    with pytest.raises(UsageError, match="calibration_wheel_id: needs a calibration file"):
+        wheel_config("front", None, {"sensors": {"caliper": {"calibration_wheel_id": "front"}}}, origin=origin)
+    # on the command line: one line naming the file and both ids, exit 2, nothing replayed
+    config = tmp_path / "bike.toml"
+    config.write_text(f'[wheel.front]\nwheel_id = "bike-12/front"\n[wheel.front.sensors.caliper]\nmount = "caliper"\n'
+                      f'direction = "axial"\ncalibration = "{calibrated["out"]}"\n', encoding="utf-8")
+    code = main(["replay", str(calibrated["fleet"]), "--config", str(config), "--store", str(tmp_path / "s.db"),
+                 "--no-zenoh", "-q"])
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and len(err.splitlines()) == 1
+    assert "'front'" in err and "'bike-12/front'" in err and calibrated["out"].name in err
+
+
+@pytest.fixture(scope="module")
+def drift_runs(calibrated):
+    """Drives with both sensors and the calibration: the calibration drive's wheel, and the same wheel with its
+    hub–rim stiffness 10 % lower (spokes loosened: k_H 5.1e4 → 4.59e4 N·m/rad)."""
+    directory = calibrated["directory"]
+    softer, _ = simulate("fleet", 33, directory, twin="k_h = 4.59e4\n")
+    config = directory / "fleet.toml"
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):  # the command line's summary of the softer wheel's drive
+        code = main(["replay", str(softer), "--config", str(config), "--store", str(directory / "drift.db"),
+                     "--no-zenoh", "--json"])
+    assert code == 0
+    summary = json.loads(out.getvalue())
+    return {"same": run(calibrated["fleet"], load_monitor_config(config), hub=True), "summary": summary,
+            "softer": [e["data"] for e in summary["events"] if e["kind"] == "squeal"]}
+
+
+def test_a_drive_with_both_sensors_shows_whether_the_calibration_still_holds(drift_runs):
+    same, softer = drift_runs["same"], drift_runs["softer"]
+    assert len(same) == len(softer) == 2
+    for event in same:  # measured by the hub; the calibration agrees with it within its uncertainty
+        drift = event["virtual_sensor_drift"]
+        assert event["twist_source"] == "hub accelerometer"
+        assert drift["drift"] is False and drift["bins"] >= 2
+        assert abs(drift["gain_ratio"] - 1) <= drift["allowed_relative"] < 0.15
+        assert any(n.startswith("calibration holds") for n in event["twin_notes"])
+    for event in softer:  # the resonance moved: the transfer differs far beyond the calibration's uncertainty
+        drift = event["virtual_sensor_drift"]
+        assert drift["drift"] is True and abs(drift["gain_ratio"] - 1) > 3 * drift["allowed_relative"]
+        assert any(n.startswith("CALIBRATION DRIFT") and "no longer holds" in n for n in event["twin_notes"])
+    summary = drift_runs["summary"]  # the summary says it too
+    assert summary["wheels"]["front"]["virtual_sensor_drift"]["drift_events"] == 2
+    assert "CALIBRATION DRIFT (front): 2 of 2 squeal events" in format_summary(summary)

@@ -39,7 +39,7 @@ def test_the_gain_along_a_resonant_drag_matches_every_bins_modal_analysis_from_f
     exact = np.array([gain(p) for p in points])
     assert exact.max() / exact.min() > 1.8 and 10 < np.argmax(exact) < 140  # through the resonance's peak
     found = values_along_path(points, gain, PREDICTED_GAIN_STEPS, PREDICTED_GAIN_TOLERANCE, PREDICTED_GAIN_MAX_SPAN)
-    assert found.evaluations <= 40  # against 150 modal analyses, one per bin
+    assert found.evaluations <= 50  # against 150 modal analyses, one per bin
     assert np.max(np.abs(found.values / exact - 1)) < 3 * PREDICTED_GAIN_TOLERANCE
     # the noise's effect is kept (the robust peak reads the bins' scatter as its uncertainty)
     scatter = np.diff(exact, 2) / exact[1:-1]

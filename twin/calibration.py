@@ -269,3 +269,59 @@ def apply_transfer(calibration: TransferCalibration, caliper: NDArray, sample_ra
     weight = energy[known] * np.abs(gain[known]) ** 2
     relative = float(np.sum(weight * error[known]) / np.sum(weight)) if np.sum(weight) > 0 else math.nan
     return AppliedTransfer(out, coverage, relative)
+
+
+@dataclass(frozen=True)
+class TransferComparison:
+    """Another estimate of the transfer (a drive with both sensors) against a calibration, on their common bins.
+
+    Attributes
+    ----------
+    gain_ratio
+        |H_observed| / |H_calibration|: the geometric mean of the bins' ratios, weighted by the inverse of their
+        combined variance (1: the calibration holds).
+    phase_difference_rad
+        The weighted circular mean of arg(H_observed / H_calibration).
+    relative_uncertainty
+        One standard error of the ratio: the bins' combined random error √(ε_cal² + ε_obs²), its weighted
+        root-mean-square (not divided by the number of bins: neighbouring bins share their segments).
+    frequencies_hz
+        The common bins.
+    """
+
+    gain_ratio: float
+    phase_difference_rad: float
+    relative_uncertainty: float
+    frequencies_hz: NDArray
+
+    def allowed(self, factor: float, systematic_relative: float = 0.0) -> float:
+        """The largest |ratio − 1| consistent with one transfer: ``factor`` × the random standard error and a
+        systematic one added in quadrature."""
+        return factor * math.hypot(self.relative_uncertainty, systematic_relative)
+
+    def beyond(self, factor: float, systematic_relative: float = 0.0) -> bool:
+        """True when the ratio lies further from 1 than :meth:`allowed` (the calibration no longer holds)."""
+        return abs(self.gain_ratio - 1.0) > self.allowed(factor, systematic_relative)
+
+
+def compare_transfers(calibration: TransferCalibration, observed: TransferCalibration) -> TransferComparison:
+    """``observed`` (estimated on other data) against ``calibration`` at the observed bins the calibration covers.
+
+    Raises
+    ------
+    CalibrationError
+        When no observed bin lies on the calibration's frequencies.
+    """
+    gain, error = calibration.at(observed.frequencies_hz)
+    common = np.isfinite(gain) & (np.abs(gain) > 0)
+    if not np.any(common):
+        low, high = calibration.band_hz
+        raise CalibrationError(f"no bin of {observed.band_hz[0]:.0f}–{observed.band_hz[1]:.0f} Hz lies in the "
+                               f"calibrated band {low:.0f}–{high:.0f} Hz")
+    ratio = observed.gain_rad_per_m_s2[common] / gain[common]
+    variance = error[common] ** 2 + observed.relative_error[common] ** 2
+    weight = 1.0 / np.maximum(variance, 1e-12)
+    magnitude = float(np.exp(np.sum(weight * np.log(np.abs(ratio))) / np.sum(weight)))
+    phase = float(np.angle(np.sum(weight * ratio / np.abs(ratio))))
+    uncertainty = float(np.sqrt(np.sum(weight * variance) / np.sum(weight)))
+    return TransferComparison(magnitude, phase, uncertainty, observed.frequencies_hz[common])

@@ -8,7 +8,7 @@ import logging
 import signal
 import sys
 import threading
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
@@ -41,6 +41,7 @@ from squealguard.service.assembly import (
 from squealguard.service.identity import recording_id as identity_recording_id
 from squealguard.service.pipeline import Pipeline, RunResult, StopRequested, progress_printer
 from squealguard.service.store import fingerprint
+from squealguard.service.virtual_sensor import VIRTUAL_SENSOR_DRIFT
 
 log = logging.getLogger(__name__)
 
@@ -196,6 +197,7 @@ def replay_summary(result: RunResult, recording: Path, recording_id: str, store:
             "hub_mode": state["hub_mode"],
             "hub_mode_twin_hz": state["hub_mode_twin_hz"],
             "brake_applications": state["brake_applications"],
+            "virtual_sensor_drift": calibration_drift(e.data for e in wheel_squeal),
         }
         if searched and not result.no_data_reason:
             unknowns.append({"what": "squeal", "wheel": wheel, "reason": searched})
@@ -233,6 +235,21 @@ def replay_summary(result: RunResult, recording: Path, recording_id: str, store:
         "sink_errors": [f.to_dict() for f in result.sink_errors],
         "input": {**input_summary(report, base_ns), "no_data_reason": result.no_data_reason},
     }
+
+
+def calibration_drift(events: Iterable[dict[str, Any]]) -> dict[str, Any] | None:
+    """A wheel's squeal events with both sensors checked against its calibration (docs/sensors.md): how many were
+    checked, how many drifted beyond the calibration's uncertainty, the range of their transfer ratios; None when
+    none was checked (no calibration or no hub channel)."""
+    checks = [d[VIRTUAL_SENSOR_DRIFT] for d in events if isinstance(d.get(VIRTUAL_SENSOR_DRIFT), dict)]
+    if not checks:
+        return None
+    ratios = [c["gain_ratio"] for c in checks if c.get("gain_ratio") is not None]
+    return {"calibration": checks[0].get("calibration"), "events_checked": sum(c.get("drift") is not None
+                                                                               for c in checks),
+            "events_unchecked": sum(c.get("drift") is None for c in checks),
+            "drift_events": sum(c.get("drift") is True for c in checks),
+            "gain_ratio_range": [min(ratios), max(ratios)] if ratios else None}
 
 
 def _squeal_unknown(result: RunResult, wheel: str) -> str | None:
@@ -374,6 +391,13 @@ def format_summary(summary: dict) -> str:
     for e in drift:
         lines.append(f"  HUB–RIM MODE DRIFT: {e['data']['baseline_frequency_hz']:.1f} → "
                      f"{e['data']['frequency_hz']:.1f} Hz ({e['data']['drop_percent']:.1f} % softer): check the spokes")
+    for wheel, w in summary["wheels"].items():
+        drift = w.get("virtual_sensor_drift")
+        if drift and drift["drift_events"]:
+            low, high = drift["gain_ratio_range"]
+            lines.append(f"  CALIBRATION DRIFT ({wheel}): {drift['drift_events']} of {drift['events_checked']} squeal "
+                         f"events show {low:.3g}–{high:.3g}× the calibration's caliper-to-hub transfer, beyond its "
+                         f"uncertainty: {drift['calibration']} no longer holds for this wheel; calibrate it again")
     lines.append("")
     for wheel, w in summary["wheels"].items():
         hub = w["hub_mode"]

@@ -56,6 +56,9 @@ from squealguard.service.virtual_sensor import (
     TWIST_SOURCE_CALIBRATED,
     TWIST_SOURCE_MEASURED,
     TWIST_SOURCE_TWIN,
+    VIRTUAL_SENSOR_DRIFT,
+    drift_text,
+    transfer_drift,
     virtual_hub_pieces,
 )
 from squealguard.service.wheel_config import DEFAULT_TWIN_PRESET, WheelConfig
@@ -520,6 +523,13 @@ class TwinStage:
         predicted = self._predicted(event, start, end, (f_lo, f_hi), notes, predicted_why)
         virtual = None if measured is not None else self._calibrated(event, start, end, (f_lo, f_hi), stress_per_rad,
                                                                        static_stress, notes)
+        if measured is not None and self.config.calibration is not None:  # both: does the calibration still hold?
+            drift = transfer_drift(self.config.calibration, self.caliper.extract(start, end),
+                                   self.hub.extract(start, end), self.config.hub_accel_radius_m, (f_lo, f_hi))
+            values[VIRTUAL_SENSOR_DRIFT] = drift
+            notes.append(drift_text(drift))
+            if drift["drift"]:
+                log.warning("%s: %s", event.wheel, drift_text(drift))
         if virtual is not None:  # no hub channel, a calibration: twist, stress and damage through it
             values.update(virtual.values, twist_twin_rad=predicted)
             predicted, damage, cycles, track, by_curve = virtual.twist_rad, virtual.damage, virtual.cycles, \
@@ -728,7 +738,8 @@ class TwinStage:
                   "virtual_sensor_calibration": calibration.path,
                   "damage_central": damages["central"],
                   "damage_interval": None if damages["central"] is None else [damages["low"], damages["high"]]}
-        notes.append(f"twist predicted by the calibrated virtual sensor ({calibration.path}): ±{spread:.1%} "
+        learnt = "" if calibration.accepted_for is None else f", learnt on wheel {calibration.wheel_id}"
+        notes.append(f"twist predicted by the calibrated virtual sensor ({calibration.path}{learnt}): ±{spread:.1%} "
                      f"(±{TWIST_CONFIDENCE_FACTOR:g} standard errors); damage given as its upper bound")
         high = runs["high"]
         return _Virtual(float(twist), high[1], cycles, track, high[4], values,

@@ -17,7 +17,7 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Iterable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -30,6 +30,7 @@ from squealguard.twin.calibration import (
     CalibrationError,
     TransferCalibration,
     apply_transfer,
+    compare_transfers,
     estimate_transfer,
 )
 from squealguard.twin.parameters import BrakeParameters, ParameterError
@@ -41,6 +42,12 @@ CALIBRATION_SCHEMA_VERSION = 1
 TWIST_SOURCE_MEASURED = "hub accelerometer"
 TWIST_SOURCE_CALIBRATED = "calibrated virtual sensor"
 TWIST_SOURCE_TWIN = "twin only (uncalibrated)"
+#: Event data key: a drive with both sensors against the wheel's calibration (``transfer_drift``).
+VIRTUAL_SENSOR_DRIFT = "virtual_sensor_drift"
+#: The calibration's systematic error beside its random one (one standard error, relative), for the drift check:
+#: on same-wheel drives the transfer an event shows lies 0.97–1.06 × the calibration's (10 events, random error
+#: 1.4–3.3 %), and the calibrated twist within 3.6 % of the truth (``benchmarks/virtual_sensor.py``).
+DRIFT_SYSTEMATIC_RELATIVE = 0.03
 #: The twist and damage interval: ± this many standard errors of the calibrated gain (≈ 95 %).
 TWIST_CONFIDENCE_FACTOR = 2.0
 #: A squeal event's band for the calibration: its frequency range widened by this on both sides.
@@ -60,11 +67,14 @@ class VirtualSensorCalibration:
     transfer: TransferCalibration
     recording: str
     path: str = ""
+    #: the wheel id this calibration of another wheel is used for (its description's ``calibration_wheel_id``)
+    accepted_for: str | None = None
 
     def describe(self) -> dict[str, Any]:
         """A short JSON-ready summary (for the wheel description and events)."""
         low, high = self.transfer.band_hz
-        return {"file": self.path, "recording": self.recording, "band_hz": [low, high],
+        return {"file": self.path, "recording": self.recording, "wheel_id": self.wheel_id,
+                "accepted_for_wheel_id": self.accepted_for, "band_hz": [low, high],
                 "bins": int(self.transfer.frequencies_hz.size),
                 "median_relative_error": float(np.median(self.transfer.relative_error)),
                 "caliper_sensor": self.caliper_sensor.as_dict()}
@@ -240,6 +250,90 @@ def virtual_hub_pieces(calibration: VirtualSensorCalibration, pieces: list[tuple
                           f"the squeal lies outside the calibrated band {low:.0f}–{high:.0f} Hz "
                           f"({coverage:.0%} of its energy calibrated)")
     return VirtualHub(out, coverage, weighted / covered if covered > 0 else math.nan)
+
+
+# -- drift: a drive with both sensors against the calibration -------------------------------------------------
+def _simultaneous(caliper: list[tuple[int, float, np.ndarray]], hub: list[tuple[int, float, np.ndarray]],
+                  ) -> tuple[list[tuple[np.ndarray, np.ndarray]], float]:
+    """The overlapping stretches (caliper, hub) of two channels' pieces at one rate, and that rate (0: none)."""
+    pairs: list[tuple[np.ndarray, np.ndarray]] = []
+    rate_used = 0.0
+    for c0, c_rate, c in caliper:
+        for h0, h_rate, h in hub:
+            if c_rate != h_rate or (rate_used and c_rate != rate_used):
+                continue
+            start = max(c0, h0)
+            i = round((start - c0) * c_rate / NS_PER_S)
+            j = round((start - h0) * h_rate / NS_PER_S)
+            n = min(c.size - i, h.size - j)
+            if n > 16:
+                x, y = c[i:i + n], h[j:j + n]
+                if np.all(np.isfinite(x)) and np.all(np.isfinite(y)):
+                    pairs.append((x, y))
+                    rate_used = c_rate
+    return pairs, rate_used
+
+
+def transfer_drift(calibration: VirtualSensorCalibration, caliper: list[tuple[int, float, np.ndarray]],
+                   hub: list[tuple[int, float, np.ndarray]], hub_accel_radius_m: float,
+                   band_hz: tuple[float, float]) -> dict[str, Any]:
+    """A squeal event with both sensors: its caliper-to-hub transfer (the calibration's estimator, on the event's
+    pieces and band) against the calibration's, and whether they differ beyond ``TWIST_CONFIDENCE_FACTOR`` ×
+    their combined random error (``drift``: the calibration no longer holds; None with ``reason``: unknown)."""
+    out: dict[str, Any] = {"calibration": calibration.path, "drift": None, "reason": None, "gain_ratio": None,
+                           "phase_difference_deg": None, "relative_uncertainty": None, "allowed_relative": None,
+                           "band_hz": None, "bins": 0}
+    pairs, rate = _simultaneous(caliper, hub)
+    if not pairs:
+        out["reason"] = "no simultaneous caliper and hub samples"
+        return out
+    try:
+        observed = estimate_transfer([(x, y, band_hz) for x, y in pairs], rate, hub_accel_radius_m,
+                                     (max(band_hz[0], 1.0), min(band_hz[1], 0.45 * rate)))
+        comparison = compare_transfers(calibration.transfer, observed)
+    except CalibrationError as exc:
+        out["reason"] = f"this event cannot estimate the transfer: {exc}"
+        return out
+    out.update(drift=comparison.beyond(TWIST_CONFIDENCE_FACTOR, DRIFT_SYSTEMATIC_RELATIVE),
+               gain_ratio=comparison.gain_ratio, phase_difference_deg=math.degrees(comparison.phase_difference_rad),
+               relative_uncertainty=comparison.relative_uncertainty,
+               allowed_relative=comparison.allowed(TWIST_CONFIDENCE_FACTOR, DRIFT_SYSTEMATIC_RELATIVE),
+               band_hz=[float(comparison.frequencies_hz[0]), float(comparison.frequencies_hz[-1])],
+               bins=int(comparison.frequencies_hz.size))
+    return out
+
+
+def drift_text(drift: dict[str, Any]) -> str:
+    """One event's drift check in words (for its notes and the log)."""
+    if drift.get("drift") is None:
+        return f"calibrated virtual sensor not checked against the hub: {drift.get('reason')}"
+    low, high = drift["band_hz"]
+    text = (f"the hub accelerometer shows {drift['gain_ratio']:.3g}× the calibration's caliper-to-hub transfer at "
+            f"{low:.0f}–{high:.0f} Hz (±{drift['allowed_relative']:.1%} allowed: {TWIST_CONFIDENCE_FACTOR:g} "
+            "standard errors, random and systematic)")
+    if drift["drift"]:
+        return (f"CALIBRATION DRIFT: {text}: the calibration {drift['calibration']} no longer holds for this wheel "
+                "(spoke tension or k_H changed, or another friction): calibrate it again")
+    return f"calibration holds: {text}"
+
+
+def check_wheel(calibration: VirtualSensorCalibration, wheel_id: str, accepted_wheel_id: str | None,
+                where: str) -> VirtualSensorCalibration:
+    """A calibration learnt on another wheel (another ``wheel_id``) is a UsageError naming the file and both ids,
+    unless the wheel description accepts it by that id (``accepted_wheel_id``: its ``calibration_wheel_id``).
+
+    Returns the calibration, with ``accepted_for`` set to ``wheel_id`` when it is another wheel's.
+    """
+    if accepted_wheel_id is not None and accepted_wheel_id != calibration.wheel_id:
+        raise UsageError(f"{where}: calibration_wheel_id = {accepted_wheel_id!r}, but the calibration "
+                         f"{calibration.path} was learnt on wheel {calibration.wheel_id!r}")
+    if calibration.wheel_id == wheel_id:
+        return calibration
+    if accepted_wheel_id is None:
+        raise UsageError(f"{where}: the calibration {calibration.path} was learnt on wheel {calibration.wheel_id!r}, "
+                         f"not on this wheel {wheel_id!r}: calibrate this wheel (squealguard wheel calibrate), or "
+                         f"accept it for this one with calibration_wheel_id = {calibration.wheel_id!r}")
+    return replace(calibration, accepted_for=wheel_id)
 
 
 def check_sensor(calibration: VirtualSensorCalibration, sensor: SensorModel, params: BrakeParameters,

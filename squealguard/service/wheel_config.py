@@ -25,7 +25,12 @@ from squealguard.detectors.compose import (
 from squealguard.detectors.squeal import SQUEAL_PRESETS
 from squealguard.errors import InputError, UsageError
 from squealguard.ingest.toml_file import read_toml
-from squealguard.service.virtual_sensor import VirtualSensorCalibration, check_sensor, load_calibration
+from squealguard.service.virtual_sensor import (
+    VirtualSensorCalibration,
+    check_sensor,
+    check_wheel,
+    load_calibration,
+)
 from squealguard.twin import BrakeParameters, ParameterError, preset
 from squealguard.twin.fatigue import SNCurve
 from squealguard.twin.linear import HUB_ROWS
@@ -332,8 +337,8 @@ def wheel_config(wheel: str, metadata: Mapping[str, str] | None = None, config: 
 
     radius = number("hub_accel_radius_m", DEFAULT_HUB_ACCEL_RADIUS_M, "m", high=MAX_HUB_ACCEL_RADIUS_M,
                     hint=" (the hub accelerometer sits off the axis)")
-    caliper_sensor, radius, calibration = _sensors(wheel, config, metadata, origin, meta_where, sources, base,
-                                                   coordinate, radius)
+    caliper_sensor, radius, calibration, accepted_wheel_id = _sensors(wheel, config, metadata, origin, meta_where,
+                                                                      sources, base, coordinate, radius)
     detectors = _detector_settings(wheel, config, metadata, origin, meta_where, pick, sources)
     stress = number("stress_per_rad_pa", None, "Pa/rad", high=MAX_STRESS_PER_RAD_PA)
     mean = number("mean_stress_pa", None, "Pa", strict=False, high=MAX_MEAN_STRESS_PA)
@@ -351,9 +356,13 @@ def wheel_config(wheel: str, metadata: Mapping[str, str] | None = None, config: 
                          "would fail at rest; check [sn_curve] ultimate_strength_pa and the spoke tension")
     if "wheel_id" in config and not (isinstance(config["wheel_id"], str) and config["wheel_id"].strip()):
         raise UsageError(f"{where}: wheel_id must be a non-empty string, got {config['wheel_id']!r}")
+    wheel_id = str(pick("wheel_id", f"{vehicle}/{wheel}" if vehicle else wheel))
+    if calibration is not None:  # learnt on this wheel, or another wheel's accepted by its id
+        calibration = check_wheel(calibration, wheel_id, accepted_wheel_id,
+                                  f"{origin} [wheel.{wheel}.sensors.caliper] calibration")
     return WheelConfig(
         wheel=wheel,
-        wheel_id=str(pick("wheel_id", f"{vehicle}/{wheel}" if vehicle else wheel)),
+        wheel_id=wheel_id,
         twin=base,
         hub_row=hub_row,
         installation=installation,
@@ -374,8 +383,9 @@ def wheel_config(wheel: str, metadata: Mapping[str, str] | None = None, config: 
 
 def _sensors(wheel: str, config: Mapping[str, Any], metadata: Mapping[str, str], origin: str, meta_where: str,
              sources: dict[str, str], twin: BrakeParameters, coordinate: str, radius: float,
-             ) -> tuple[SensorModel, float, VirtualSensorCalibration | None]:
-    """The caliper sensor model, the hub radius and the calibration from ``[wheel.<name>.sensors]`` (docs/sensors.md).
+             ) -> tuple[SensorModel, float, VirtualSensorCalibration | None, str | None]:
+    """The caliper sensor model, the hub radius, the calibration and the other wheel's id it is accepted from
+    (``calibration_wheel_id``; None: it must be this wheel's) from ``[wheel.<name>.sensors]`` (docs/sensors.md).
 
     Precedence: the configuration's ``[sensors.caliper]``, its ``caliper_accel_coordinate``, the metadata's
     ``caliper_sensor``, its ``caliper_accel_coordinate``, else axial at the pad's mean radius.
@@ -394,7 +404,7 @@ def _sensors(wheel: str, config: Mapping[str, Any], metadata: Mapping[str, str],
         if not isinstance(value, Mapping):
             raise UsageError(f"{where}: {name} must be a table [wheel.{wheel}.sensors.{name}], got {value!r}")
     calibration_file = caliper.get("calibration")
-    model_keys = {k: v for k, v in caliper.items() if k != "calibration"}
+    model_keys = {k: v for k, v in caliper.items() if k not in ("calibration", "calibration_wheel_id")}
     try:
         if model_keys:
             sources["caliper_sensor"] = "config"
@@ -443,7 +453,12 @@ def _sensors(wheel: str, config: Mapping[str, Any], metadata: Mapping[str, str],
         calibration = load_calibration(path, cal_where)
         check_sensor(calibration, sensor, twin, cal_where)
         sources["calibration"] = "config"
-    return sensor, radius, calibration
+    accepted = caliper.get("calibration_wheel_id")  # another wheel's calibration, accepted for this one
+    if accepted is not None and (calibration is None or not (isinstance(accepted, str) and accepted.strip())):
+        raise UsageError(f"{origin} [wheel.{wheel}.sensors.caliper] calibration_wheel_id: "
+                         + ("needs a calibration file (calibration = \"FILE\")" if calibration is None
+                            else f"must be the calibration's wheel id (a string), got {accepted!r}"))
+    return sensor, radius, calibration, accepted
 
 
 def _detector_settings(wheel: str, config: Mapping[str, Any], metadata: Mapping[str, str], origin: str,

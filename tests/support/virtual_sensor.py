@@ -39,7 +39,7 @@ release_decay_rate_per_s = 80.0
 
 [twin]
 k3 = 1.545e6
-
+{twin}
 [installation]
 piston_area_m2 = 3.0e-4
 k3_relative_per_kelvin = -1.96e-3
@@ -60,18 +60,19 @@ DRIVES: dict[str, list[tuple[float, float, float, float, list[float]]]] = {
 }
 
 
-def scenario_text(kind: str, seed: int) -> str:
-    text = _COMMON.format(name=f"virtual-sensor-{kind}", seed=seed)
+def scenario_text(kind: str, seed: int, twin: str = "") -> str:
+    """The scenario of a drive kind; ``twin``: more lines of its [twin] table (``k_h = 4.59e4``: another wheel)."""
+    text = _COMMON.format(name=f"virtual-sensor-{kind}", seed=seed, twin=twin)
     for start, duration, pressure, speed, temperature in DRIVES[kind]:
         text += (f"\n[[application]]\nstart_s = {start}\nduration_s = {duration}\npressure_bar = {pressure}\n"
                  f"speed_kmh = {speed}\ntemperature_c = {temperature}\n")
     return text
 
 
-def simulate(kind: str, seed: int, directory: Path) -> tuple[Path, dict]:
-    """Simulate one drive into ``directory``: the MCAP's path and the ground truth."""
+def simulate(kind: str, seed: int, directory: Path, twin: str = "") -> tuple[Path, dict]:
+    """Simulate one drive into ``directory``: the MCAP's path and the ground truth (``twin``: see scenario_text)."""
     toml = Path(directory) / f"scenario-{kind}-{seed}.toml"  # not FILE.toml: that is a sidecar
-    toml.write_text(scenario_text(kind, seed), encoding="utf-8")
+    toml.write_text(scenario_text(kind, seed, twin), encoding="utf-8")
     drive = Drive(load_scenario(toml))
     path = Path(directory) / f"{kind}-{seed}.mcap"
     sink = McapSink(path)
