@@ -1,8 +1,9 @@
 """The Rerun sink: decimated signals, raw bands around events, spectrogram, event series, in batches.
 
-Everything goes through ``send_columns`` in batches (about a second of data per entity and call, the
-spectrogram a few frames per call), never sample by sample; the entity tree is :mod:`.entities`, the text
-lines :mod:`.format`, the target :mod:`.transport`.
+Everything goes through ``send_columns`` in batches (a channel's blocks wait for ``batch_s`` of data time, 1 s
+to a viewer and 10 s to a file, and are then done in one go; the spectrogram a few frames per call), never
+sample by sample and never block by block; the entity tree is :mod:`.entities`, the text lines
+:mod:`.format`, the target :mod:`.transport`.
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ import functools
 import logging
 import math
 import os
+import sys
 import threading
 import time
 from collections import deque
@@ -89,8 +91,10 @@ class RerunSinkConfig:
     slow_max_rate_hz
         Slow channels are averaged down to at most this rate (100 Hz signals pass as they are).
     batch_s
-        Data time collected per channel (envelope, slow signal, raw band) before one ``send_columns`` call:
-        also the most a live viewer lags behind.
+        Data time collected per channel (blocks, then envelope, slow signal, raw band and spectrogram input
+        computed in one go) before one ``send_columns`` call; also the most a live viewer lags behind.
+        None: 1 s to a viewer (``connect``, ``spawn``), 10 s to a file (``save``: nobody waits for it, and
+        fewer, larger calls cost less).
     raw
         Whether to log raw bands at all (they are most of the .rrd: ~3.7 MB per second of band at 51.2 kHz
         for two channels).
@@ -127,7 +131,7 @@ class RerunSinkConfig:
     fast_rate_hz: float = 1000.0
     envelope_bin_s: float = 0.005
     slow_max_rate_hz: float = 100.0
-    batch_s: float = 1.0
+    batch_s: float | None = None
     raw: bool = True
     raw_history_s: float = 1.0
     raw_pre_s: float = 0.2
@@ -174,6 +178,37 @@ def _viridis() -> NDArray[np.uint8]:
     return np.ascontiguousarray(np.clip(np.round(rgb * 255.0), 0, 255), dtype=np.uint8)
 
 
+class _NoPandasFinder:
+    """Import finder that refuses ``pandas`` (only while :func:`spare_pandas_import` runs pyarrow's probe)."""
+
+    @staticmethod
+    def find_spec(name: str, path: Any = None, target: Any = None) -> None:
+        if name == "pandas" or name.startswith("pandas."):
+            raise ModuleNotFoundError("pandas is not imported for pyarrow's probe", name=name)
+
+
+def spare_pandas_import() -> None:
+    """Spare the process pyarrow's import of pandas (0.3–0.5 s of CPU, as much as the sink's whole work on a
+    minute of data).
+
+    pyarrow imports pandas at its first conversion of anything (Rerun converts everything through
+    ``pyarrow.array``) only to ask whether the input is a pandas object, and the sink never passes one. Here
+    that probe finds no pandas once; pyarrow still imports pandas the first time pandas is really asked of it
+    (``to_pandas``, ``from_pandas``: ``_PandasAPIShim._check_import`` retries then). What changes: until then,
+    a pandas object handed to ``pyarrow.array`` in this process is read as a plain sequence. Nothing in
+    squealguard hands pyarrow pandas objects. A process that has pandas imported already is left alone.
+    """
+    if "pandas" in sys.modules:
+        return
+    import pyarrow as pa
+
+    sys.meta_path.insert(0, _NoPandasFinder)  # type: ignore[arg-type]
+    try:
+        pa.array([0.0])
+    finally:
+        sys.meta_path.remove(_NoPandasFinder)  # type: ignore[arg-type]
+
+
 def iso_time(t_ns: int) -> str:
     """``2026-06-01T08:00:07.160Z``: the full UTC time (ms) that starts every text row."""
     return f"{np.datetime_as_string(np.datetime64(int(t_ns), 'ns'), unit='ms')}Z"
@@ -213,22 +248,28 @@ class _Batch:
 
 @dataclass
 class _Channel:
-    """State of one input channel."""
+    """State of one input channel: its blocks wait in ``pending`` until a batch's worth of data time is there,
+    then they are decimated, scanned for raw bands and fed to the spectrogram in one go (``_flush_channel``)."""
 
     wheel: str
     role: str
     fast: bool
     path: str
-    batch: _Batch
+    pending: list[SampleBlock] = field(default_factory=list)
+    pending_t0_ns: int = 0
     raw_batch: _Batch | None = None
-    ring: deque[SampleBlock] = field(default_factory=deque)
+    ring: deque[tuple[SampleBlock, int]] = field(default_factory=deque)  # (block, its end_ns), the last raw_history_s
     raw_until_ns: int = -(2**62)
     raw_last_ns: int | None = None
     period_ns: float = 0.0
+    processed_ns: int = -(2**62)  # end of the last block processed
 
 
 class _Spectrogram:
-    """Scrolling spectrogram of one channel: columns of averaged Hann-window PSDs in dB."""
+    """Scrolling spectrogram of one channel: columns of averaged Hann-window PSDs in dB, kept as RGB.
+
+    Only the new columns of a frame go through the colour map; the older ones scroll left as they are.
+    """
 
     def __init__(self, role: str, rate_hz: float, config: RerunSinkConfig) -> None:
         self.role = role
@@ -244,7 +285,8 @@ class _Spectrogram:
         self.scale = 2.0 / float(self.window.sum()) ** 2  # |X|² → (tone RMS)²
         self.floor_db, self.top_db = config.spectrogram_range_db
         self.interval_ns = round(config.spectrogram_interval_s * NS_PER_S)
-        self.image = np.full((self.n_rows, self.n_cols), self.floor_db, dtype=np.float32)
+        #: the frame as RGB (rows × columns × 3); replaced, never written in place (sent frames keep theirs)
+        self.image = self.rgb(np.full((self.n_rows, self.n_cols), self.floor_db, dtype=np.float32))
         self.pending: list[NDArray[np.float64]] = []
         self.pending_n = 0
         self.pending_t0_ns = 0
@@ -259,26 +301,33 @@ class _Spectrogram:
         #: frames computed and not yet sent: (time of the newest column's end, RGB image)
         self.outbox: list[tuple[int, NDArray[np.uint8]]] = []
 
-    def rgb(self, image_db: NDArray[np.float32] | None = None) -> NDArray[np.uint8]:
-        """The image (dB) through the Viridis colour map, ``spectrogram_range_db`` spanning it."""
-        db = self.image if image_db is None else image_db
-        index = np.clip((db - self.floor_db) * (255.0 / (self.top_db - self.floor_db)), 0.0, 255.0)
+    def rgb(self, image_db: NDArray[np.float32]) -> NDArray[np.uint8]:
+        """dB values through the Viridis colour map, ``spectrogram_range_db`` spanning it."""
+        index = np.clip((image_db - self.floor_db) * (255.0 / (self.top_db - self.floor_db)), 0.0, 255.0)
         return _viridis()[index.astype(np.uint8)]
+
+    def _scroll_in(self, columns_rgb: NDArray[np.uint8]) -> None:
+        n = columns_rgb.shape[1]
+        if n >= self.n_cols:
+            self.image = np.ascontiguousarray(columns_rgb[:, -self.n_cols:])
+        else:
+            self.image = np.concatenate([self.image[:, n:], columns_rgb], axis=1)
+        self.new_columns += n
 
     def row_of(self, frequency_hz: float) -> float:
         """Image y coordinate (pixels from the top edge) of the centre of the row holding ``frequency_hz``."""
         return self.n_rows - 1 - frequency_hz / self.df + 0.5
 
-    def feed(self, block: SampleBlock) -> None:
-        if self.expected_ns is not None and abs(block.t0_ns - self.expected_ns) > NS_PER_S / (2 * self.rate_hz):
-            self._jump(block.t0_ns)
+    def feed(self, t0_ns: int, end_ns: int, samples: NDArray[np.float64]) -> None:
+        if self.expected_ns is not None and abs(t0_ns - self.expected_ns) > NS_PER_S / (2 * self.rate_hz):
+            self._jump(t0_ns)
         if not self.pending_n:
-            self.pending_t0_ns = block.t0_ns
-        self.pending.append(np.asarray(block.samples, dtype=np.float64))
-        self.pending_n += block.n_samples
-        self.expected_ns = block.end_ns
+            self.pending_t0_ns = t0_ns
+        self.pending.append(samples)
+        self.pending_n += len(samples)
+        self.expected_ns = end_ns
         if self.next_emit_ns is None:
-            self.next_emit_ns = block.t0_ns + self.interval_ns
+            self.next_emit_ns = t0_ns + self.interval_ns
 
     def _jump(self, t_ns: int) -> None:
         """A gap (or overlap) in the input: drop the partial column, blank the missing time."""
@@ -286,9 +335,7 @@ class _Spectrogram:
         if self.last_col_end_ns is not None and t_ns > self.last_col_end_ns:
             blank = min(self.n_cols, round((t_ns - self.last_col_end_ns) / self.col_ns))
             if blank:
-                self.image = np.roll(self.image, -blank, axis=1)
-                self.image[:, -blank:] = self.floor_db
-                self.new_columns += blank
+                self._scroll_in(np.broadcast_to(_viridis()[0], (self.n_rows, blank, 3)))
         self.last_col_end_ns = t_ns
 
     def due(self, now_ns: int) -> bool:
@@ -309,15 +356,11 @@ class _Spectrogram:
             spectrum = np.fft.rfft(frames * self.window, axis=1)[:, : self.n_rows]
             power = (spectrum.real**2 + spectrum.imag**2).reshape(n_full, self.frames, self.n_rows).mean(axis=1)
             columns = (10.0 * np.log10(power * self.scale + 1e-30)).astype(np.float32)[:, ::-1].T
-            if n_full >= self.n_cols:
-                self.image = np.ascontiguousarray(columns[:, -self.n_cols:])
-            else:
-                self.image = np.concatenate([self.image[:, n_full:], columns], axis=1)
+            self._scroll_in(self.rgb(columns[:, -self.n_cols:]))
             self.last_col_end_ns = self.pending_t0_ns + round(used * NS_PER_S / self.rate_hz)
             self.pending = [rest] if len(rest) else []
             self.pending_t0_ns = self.last_col_end_ns
             self.pending_n = len(rest)
-            self.new_columns += n_full
         changed = self.new_columns > 0
         self.new_columns = 0
         return changed
@@ -336,6 +379,7 @@ class _Wheel:
     windows: dict[str, list[int]] = field(default_factory=dict)
     channels: list[_Channel] = field(default_factory=list)
     spectrogram: _Spectrogram | None = None
+    spectrogram_role: str | None = None  # the best-ranked role of ``spectrogram_roles`` seen so far
     risk_logged: tuple[Any, ...] | None = None  # risk_key of the risk last logged on /<wheel>/risk
     table_rows: list[str] = field(default_factory=list)  # markdown lines of /<wheel>/event_table
 
@@ -371,6 +415,10 @@ class RerunSink(Sink):
         self.target = RerunTarget.of(target)
         self.wheel_filter = None if wheels is None else frozenset(wheels)
         self.config = config or RerunSinkConfig()
+        batch_s = self.config.batch_s
+        if batch_s is None:
+            batch_s = 10.0 if self.target.mode == "save" else 1.0
+        self._batch_ns = batch_s * NS_PER_S
         self.strict = strict
         self.spawn_timeout_s = spawn_timeout_s
         self.stream: rr.RecordingStream | None = None
@@ -400,6 +448,7 @@ class RerunSink(Sink):
             If the .rrd file cannot be created or the viewer cannot be started.
         """
         os.environ["RERUN_TELEMETRY_ENABLED"] = "false"
+        spare_pandas_import()
         self.run = run
         with self._strict_scope() if self.strict else contextlib.nullcontext():
             stream, self.viewer_pid = open_stream(self.target, APPLICATION_ID, run.run_id,
@@ -613,18 +662,26 @@ class RerunSink(Sink):
                 self._lines(e.raw(role), f"{role} raw [{unit}]", _RAW_COLORS.get(role, _ORANGE), width=1.0)
             else:
                 self._lines(path, f"{role} [{unit}]", color)
-        channel = _Channel(wheel, role, fast and role not in OPERATING_POINT, path, _Batch(path),
+        channel = _Channel(wheel, role, fast and role not in OPERATING_POINT, path,
                            period_ns=NS_PER_S / block.sample_rate_hz)
         if channel.fast:
             w.channels.append(channel)
+            roles = self.config.spectrogram_roles
+            if self.config.spectrogram and role in roles and (
+                    w.spectrogram_role is None or roles.index(role) < roles.index(w.spectrogram_role)):
+                w.spectrogram_role = role
         self._channels[key] = channel
         return channel
 
     # ---- blocks ---------------------------------------------------------------------------
 
     def _on_block(self, block: SampleBlock) -> None:
-        channel = self._channel(block)
-        if channel is None or block.n_samples == 0:
+        """Keep the block; a batch's worth of data time is processed at once (``_flush_channel``)."""
+        try:
+            channel = self._channels[block.channel]
+        except KeyError:
+            channel = self._channel(block)
+        if channel is None or not block.samples.shape[0]:
             return
         self._counts["blocks"] += 1
         end = block.end_ns
@@ -633,42 +690,82 @@ class RerunSink(Sink):
             self._flush_status()
         elif end > self._latest_ns:
             self._latest_ns = end
-        rate = block.sample_rate_hz
-        x = np.asarray(block.samples, dtype=np.float64)
-        n = block.n_samples
-        if channel.fast:
-            bin_n = max(1, round(rate * self.config.envelope_bin_s))
-            starts = np.arange(0, n, bin_n)
-            stops = np.minimum(starts + bin_n, n)
-            values = np.empty((len(starts), 2))
-            values[:, 0] = np.fmin.reduceat(x, starts)
-            values[:, 1] = np.fmax.reduceat(x, starts)
-            times = block.t0_ns + np.round((starts + stops - 1) * (0.5 * NS_PER_S / rate)).astype(np.int64)
-            self._counts["envelope_rows"] += len(starts)
-            if self.config.raw:
-                self._raw_ring(channel, block)
-            self._spectrogram_feed(channel, block)
-        else:
-            bin_n = max(1, math.ceil(rate / self.config.slow_max_rate_hz - 1e-9))
-            if bin_n == 1:
-                values = x
-                times = block.t0_ns + np.round(np.arange(n) * (NS_PER_S / rate)).astype(np.int64)
-            else:
-                starts = np.arange(0, n, bin_n)
-                counts = np.minimum(starts + bin_n, n) - starts
-                values = np.add.reduceat(x, starts) / counts
-                times = block.t0_ns + np.round((starts + (counts - 1) / 2) * (NS_PER_S / rate)).astype(np.int64)
-        batch = channel.batch
-        batch.add(times, values)
-        if batch.last_ns - batch.first_ns >= self.config.batch_s * NS_PER_S:
-            self._flush_batch(batch)
-            if channel.raw_batch is not None:
-                self._flush_batch(channel.raw_batch)
+        pending = channel.pending
+        if not pending:
+            channel.pending_t0_ns = block.t0_ns
+        pending.append(block)
+        if end - channel.pending_t0_ns >= self._batch_ns:
+            self._flush_channel(channel)
 
-    def _flush_batch(self, batch: _Batch) -> None:
-        if batch.rows:
-            times, values = batch.take()
-            self._scalars(batch.path, times, values)
+    def _flush_channel(self, channel: _Channel) -> None:
+        """The channel's pending blocks: envelope or slow values in one ``send_columns``, then (fast channels)
+        the raw bands and the spectrogram input, block by block in time order."""
+        blocks, channel.pending = channel.pending, []
+        if blocks:
+            times, values = self._decimate(channel, blocks)
+            self._scalars(channel.path, times, values)
+            if channel.fast:
+                w = self._wheels[channel.wheel]
+                raw, spectrogram = self.config.raw, channel.role == w.spectrogram_role
+                for block in blocks:
+                    end = block.end_ns
+                    if raw:
+                        self._raw_ring(channel, block, end, w)
+                    if spectrogram:
+                        self._spectrogram_feed(w, block, end)
+                channel.processed_ns = end
+                if w.windows:  # windows every channel of the wheel is past (channels are processed at their own pace)
+                    cfg = self.config
+                    stale = min(c.processed_ns for c in w.channels) - round(
+                        (2 * cfg.raw_history_s + cfg.raw_max_s) * NS_PER_S)
+                    for key in [k for k, (_, hi) in w.windows.items() if hi < stale]:
+                        del w.windows[key]
+        if channel.raw_batch is not None and channel.raw_batch.rows:
+            times, values = channel.raw_batch.take()
+            self._scalars(channel.raw_batch.path, times, values)
+
+    def _decimate(self, channel: _Channel, blocks: list[SampleBlock]) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
+        """Rows of the blocks (times, values) as one array each: ``[min, max]`` per ``envelope_bin_s`` of a fast
+        channel, the average over at most ``1 / slow_max_rate_hz`` of a slow one; bins start at each block's first
+        sample. Blocks of the same length and rate are done together as one 2-D array."""
+        times: list[NDArray[np.int64]] = []
+        values: list[NDArray[np.float64]] = []
+        i = 0
+        while i < len(blocks):
+            n, rate = blocks[i].samples.shape[0], blocks[i].sample_rate_hz
+            j = i + 1
+            while j < len(blocks) and blocks[j].samples.shape[0] == n and blocks[j].sample_rate_hz == rate:
+                j += 1
+            run = blocks[i:j]
+            x = np.stack([b.samples for b in run]).astype(np.float64, copy=False)  # (blocks, samples)
+            t0 = np.fromiter((b.t0_ns for b in run), dtype=np.int64, count=len(run))
+            if channel.fast:
+                bin_n = max(1, round(rate * self.config.envelope_bin_s))
+                starts = np.arange(0, n, bin_n)
+                stops = np.minimum(starts + bin_n, n)
+                if n % bin_n == 0:
+                    bins = x.reshape(len(run), n // bin_n, bin_n)
+                    low, high = np.fmin.reduce(bins, axis=2), np.fmax.reduce(bins, axis=2)
+                else:
+                    low, high = np.fmin.reduceat(x, starts, axis=1), np.fmax.reduceat(x, starts, axis=1)
+                offsets = np.round((starts + stops - 1) * (0.5 * NS_PER_S / rate)).astype(np.int64)
+                values.append(np.stack([low, high], axis=-1).reshape(-1, 2))
+                self._counts["envelope_rows"] += low.size
+            else:
+                bin_n = max(1, math.ceil(rate / self.config.slow_max_rate_hz - 1e-9))
+                if bin_n == 1:
+                    offsets = np.round(np.arange(n) * (NS_PER_S / rate)).astype(np.int64)
+                    values.append(x.reshape(-1))
+                else:
+                    starts = np.arange(0, n, bin_n)
+                    counts = np.minimum(starts + bin_n, n) - starts
+                    offsets = np.round((starts + (counts - 1) / 2) * (NS_PER_S / rate)).astype(np.int64)
+                    values.append((np.add.reduceat(x, starts, axis=1) / counts).reshape(-1))
+            times.append((t0[:, None] + offsets[None, :]).reshape(-1))
+            i = j
+        if len(times) == 1:
+            return times[0], values[0]
+        return np.concatenate(times), np.concatenate(values)
 
     def _on_gap(self, gap: Gap) -> None:
         wheel, role = split_channel(gap.channel)
@@ -680,9 +777,7 @@ class RerunSink(Sink):
         path = channel.path if channel is not None else (
             w.entities.operating_point(role) if role in OPERATING_POINT else w.entities.signal(role))
         if channel is not None:
-            self._flush_batch(channel.batch)
-            if channel.raw_batch is not None:
-                self._flush_batch(channel.raw_batch)
+            self._flush_channel(channel)
         self._clear(path, gap.start_ns)
         self._text(w.entities.gaps, gap.start_ns,
                    f"gap in {gap.channel}: {gap.duration_s:.3f} s" + (f" ({gap.reason})" if gap.reason else ""),
@@ -690,22 +785,17 @@ class RerunSink(Sink):
 
     # ---- raw band -------------------------------------------------------------------------
 
-    def _raw_ring(self, channel: _Channel, block: SampleBlock) -> None:
+    def _raw_ring(self, channel: _Channel, block: SampleBlock, end_ns: int, w: _Wheel) -> None:
         ring = channel.ring
-        ring.append(block)
-        horizon = block.end_ns - round(self.config.raw_history_s * NS_PER_S)
-        while len(ring) > 1 and ring[0].end_ns <= horizon:
+        ring.append((block, end_ns))
+        horizon = end_ns - round(self.config.raw_history_s * NS_PER_S)
+        while len(ring) > 1 and ring[0][1] <= horizon:
             ring.popleft()
-        w = self._wheels[channel.wheel]
         if w.windows:
-            self._log_raw(channel, block, w)
-            stale = horizon - round((self.config.raw_history_s + self.config.raw_max_s) * NS_PER_S)
-            for key in [k for k, (_, hi) in w.windows.items() if hi < stale]:
-                del w.windows[key]
+            self._log_raw(channel, block, end_ns, w)
 
-    def _log_raw(self, channel: _Channel, block: SampleBlock, w: _Wheel) -> None:
-        t0, n, rate = block.t0_ns, block.n_samples, block.sample_rate_hz
-        end = block.end_ns
+    def _log_raw(self, channel: _Channel, block: SampleBlock, end: int, w: _Wheel) -> None:
+        t0, n, rate = block.t0_ns, block.samples.shape[0], block.sample_rate_hz
         for lo, hi in sorted(w.windows.values()):
             lo = max(lo, channel.raw_until_ns, t0)
             hi = min(hi, end)
@@ -727,6 +817,8 @@ class RerunSink(Sink):
             self._counts["raw_samples"] += i1 - i0
 
     def _raw_window(self, w: _Wheel, event: Event) -> None:
+        """The raw band of a squeal event: what the ring buffer (blocks already processed) holds of it now; the
+        channels' pending blocks follow when they are processed."""
         cfg = self.config
         if not cfg.raw:
             return
@@ -735,37 +827,33 @@ class RerunSink(Sink):
         hi = cap if event.end_ns is None else min(cap, event.end_ns + round(cfg.raw_post_s * NS_PER_S))
         w.windows[event.event_id] = [lo, hi]
         for channel in w.channels:
-            for block in channel.ring:
-                self._log_raw(channel, block, w)
+            for block, end_ns in channel.ring:
+                self._log_raw(channel, block, end_ns, w)
 
     # ---- spectrogram ----------------------------------------------------------------------
 
-    def _spectrogram_feed(self, channel: _Channel, block: SampleBlock) -> None:
-        cfg = self.config
-        if not cfg.spectrogram or channel.role not in cfg.spectrogram_roles:
-            return
-        w = self._wheels[channel.wheel]
+    def _spectrogram_feed(self, w: _Wheel, block: SampleBlock, end: int) -> None:
         spec = w.spectrogram
-        rank = cfg.spectrogram_roles.index
-        if spec is None or (spec.role != channel.role and rank(channel.role) < rank(spec.role)):
-            if spec is not None:
+        if spec is None or spec.role != w.spectrogram_role:
+            # a better-ranked channel appeared later: its spectrogram from here on (what the other one computed
+            # is sent; its blank first frame alone is dropped, the new one has its own)
+            if spec is not None and spec.last_col_end_ns is not None:
                 self._flush_spectrogram(w)
-            spec = w.spectrogram = self._new_spectrogram(w, channel.role, block)
-        elif spec.role != channel.role:
-            return
+            spec = w.spectrogram = self._new_spectrogram(w, block)
         elif spec.rate_hz != block.sample_rate_hz:
             self._emit_spectrogram(w)
             self._flush_spectrogram(w)
-            spec = w.spectrogram = self._new_spectrogram(w, channel.role, block)
-        spec.feed(block)
-        if spec.due(block.end_ns):
-            self._emit_spectrogram(w, block.end_ns)
+            spec = w.spectrogram = self._new_spectrogram(w, block)
+        spec.feed(block.t0_ns, end, np.asarray(block.samples, dtype=np.float64))
+        if spec.due(end):
+            self._emit_spectrogram(w, end)
 
-    def _new_spectrogram(self, w: _Wheel, role: str, block: SampleBlock) -> _Spectrogram:
-        """A spectrogram for ``role``, its blank first frame at the first sample (the view is never empty)
-        and its static styling: colour map and range, frequency labels and grid lines, time labels."""
+    def _new_spectrogram(self, w: _Wheel, block: SampleBlock) -> _Spectrogram:
+        """A spectrogram of the block's channel, its blank first frame at the first sample (the view is never
+        empty) and its static styling: colour map and range, frequency labels and grid lines, time labels."""
+        role = split_channel(block.channel)[1]
         spec = _Spectrogram(role, block.sample_rate_hz, self.config)
-        spec.outbox.append((block.t0_ns, spec.rgb()))
+        spec.outbox.append((block.t0_ns, spec.image))
         e = w.entities
         step_hz = 1000.0 if spec.top_hz > 3000 else 500.0 if spec.top_hz > 1000 else 100.0
         freqs = np.arange(0.0, spec.top_hz + 1e-9, step_hz)
@@ -803,7 +891,7 @@ class RerunSink(Sink):
             return
         changed = spec.compute(now_ns if now_ns is not None else (spec.expected_ns or 0))
         if changed and spec.last_col_end_ns is not None:
-            spec.outbox.append((spec.last_col_end_ns, spec.rgb()))
+            spec.outbox.append((spec.last_col_end_ns, spec.image))
         if len(spec.outbox) >= self.config.spectrogram_frames_per_call:
             self._flush_spectrogram(w)
 
@@ -986,9 +1074,7 @@ class RerunSink(Sink):
     def _flush_all(self) -> None:
         for channel in self._channels.values():
             if channel is not None:
-                self._flush_batch(channel.batch)
-                if channel.raw_batch is not None:
-                    self._flush_batch(channel.raw_batch)
+                self._flush_channel(channel)
         for w in self._wheels.values():
             self._emit_spectrogram(w)
             self._flush_spectrogram(w)
