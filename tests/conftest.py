@@ -18,6 +18,38 @@ import pytest
 
 from tests.support.paths import ROOT, SHARED_FIXTURES
 
+#: Test files by their time, longest first (the rest follow in collection order). xdist hands the
+#: files out in this order (``--dist loadgroup --no-loadscope-reorder`` in pyproject.toml): with the
+#: longest started first, neither worker is left alone with a long file at the end of the run.
+LONGEST_FIRST = (
+    "tests/test_batch.py",
+    "tests/test_detect_accuracy.py",
+    "tests/test_fatigue_accuracy.py",
+    "tests/test_nonlinear.py",
+    "tests/test_fuzz.py",
+    "tests/test_faults.py",
+    "tests/test_installed_wheel.py",
+    "tests/test_report.py",
+    "tests/test_service_replay.py",
+    "tests/test_identity.py",
+    "tests/test_risk.py",
+    "tests/test_recording_format.py",
+    "tests/test_rerun_sink.py",
+    "tests/test_unknowns.py",
+    "tests/test_ingest_hardening.py",
+    "tests/test_ingest_conformance.py",
+    "tests/test_service_live.py",
+    "tests/test_service_faults.py",
+    "tests/test_report_browser.py",
+    "tests/test_dask_cluster.py",
+)
+#: Files that share a computation cached per process run on one worker, so it is done once per run:
+#: both accuracy files score the same simulated drives (``accuracy.scored_test_drives``).
+SHARED_WORKER = {
+    "tests/test_detect_accuracy.py": "accuracy",
+    "tests/test_fatigue_accuracy.py": "accuracy",
+}
+
 # No usage reports from the Rerun SDK during tests; plots without a display.
 os.environ["RERUN_TELEMETRY_ENABLED"] = "false"
 os.environ.setdefault("MPLBACKEND", "Agg")
@@ -25,6 +57,26 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 os.environ["XDG_DATA_HOME"] = tempfile.mkdtemp(prefix="squealguard-test-data-")
 atexit.register(shutil.rmtree, os.environ["XDG_DATA_HOME"], ignore_errors=True)
 os.environ.pop("SQUEALGUARD_STORE", None)
+
+
+def _test_file(item: pytest.Item) -> str:
+    try:
+        return item.path.relative_to(ROOT).as_posix()
+    except ValueError:
+        return str(item.path)
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Longest files first, and one xdist group per file (``SHARED_WORKER`` files share one).
+
+    A group keeps a file on one worker, as ``--dist loadfile`` did, so module fixtures are set up once.
+    """
+    rank = {name: k for k, name in enumerate(LONGEST_FIRST)}
+    order = {id(item): k for k, item in enumerate(items)}
+    items.sort(key=lambda item: (rank.get(_test_file(item), len(rank)), order[id(item)]))
+    for item in items:
+        name = _test_file(item)
+        item.add_marker(pytest.mark.xdist_group(SHARED_WORKER.get(name, name)))
 
 
 @pytest.fixture(scope="session")
