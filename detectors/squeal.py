@@ -410,7 +410,6 @@ class SquealDetector:
         self._df = df
         self._min_frames = max(2, math.ceil((n + self.config.min_duration_s * rate) / self._hop))
         self._batch_frames = self._min_frames
-        self._offsets = np.arange(-self._w, self._w + 1)
         self._max_skip_frames = math.ceil(1.5 * n / self._hop) + 1  # the frames one masked glitch touches
         self._skip_run = 0
         self._scale = 4.0 / (n * self._window_power)  # lobe power → squared amplitude
@@ -421,7 +420,11 @@ class SquealDetector:
         self._weak_off_factor = 3.0 * 10 ** (self.config.weak_prominence_off_db / 10)
         self._weak_min_frames = max(self._min_frames,
                                     math.ceil((n + self.config.weak_min_duration_s * rate) / self._hop))
-        self._weak_tail = np.empty((0, self._pad_hi - self._pad_lo))  # the last frames' power, for the average
+        # power spectra: the last frames' (for the averages) in front of a batch's, then the batch's averages
+        self._spectra = np.empty((0, self._pad_hi - self._pad_lo))
+        self._tail_rows = 0
+        self._windowed = np.empty((0, n))
+        self._weak_local_factor = (self._weak_off_factor / 3.0) / (1.0 + self._weak_off_factor / (2 * self._w + 1))
         self._weak_hold_frames = max(2 * WEAK_FRAME_STEP, math.ceil(WEAK_HOLD_S * rate / self._hop))
 
     def _restart(self, reason: str) -> list[Event]:
@@ -432,8 +435,7 @@ class SquealDetector:
         self._clipped = []
         self._bad = []
         self._skip_run = 0
-        if self._rate is not None:
-            self._weak_tail = self._weak_tail[:0]
+        self._tail_rows = 0
         return events
 
     # -- framing -----------------------------------------------------------
@@ -530,21 +532,32 @@ class SquealDetector:
         """Spectra of a batch of frames, their tonal peaks (single frames and the averaged spectrum, one
         vectorised search), then the tracks frame by frame: only frames with a peak or an open track cost
         Python time."""
+        count = frames.shape[0]
+        tail = self._tail_rows
+        rows = tail + count + count // WEAK_FRAME_STEP + 1  # the tail, the batch's power, its averages
+        if self._spectra.shape[0] < rows:
+            spectra = np.empty((rows, self._spectra.shape[1]))
+            spectra[:tail] = self._spectra[:tail]
+            self._spectra = spectra
+        if self._windowed.shape[0] < count:
+            self._windowed = np.empty((count, self._n))
         # scipy's pocketfft runs the frames of a batch side by side (SIMD): ≈ 30 % faster than numpy.fft here
-        spectrum = scipy.fft.rfft(frames * self._window, axis=1)[:, self._pad_lo:self._pad_hi]
-        power = spectrum.real**2
-        power += spectrum.imag**2
-        count = power.shape[0]
+        windowed = np.multiply(frames, self._window, out=self._windowed[:count])
+        spectrum = scipy.fft.rfft(windowed, axis=1, overwrite_x=True)[:, self._pad_lo:self._pad_hi]
+        power = np.square(spectrum.real, out=self._spectra[tail:tail + count])
+        power += np.square(spectrum.imag)
         self.frames_processed += count
-        average = above = None
-        weak_first = 0
-        if self.config.weak_average_frames > 1:
-            if self._may_squeal(first_index, count):
-                average, above, weak_first = self._averages(power, first_index // self._hop)
-            else:
-                self._weak_tail = self._weak_tail[:0]
-        by_frame = self._candidates(power, average, above, weak_first)
+        weak = self.config.weak_average_frames > 1 and self._may_squeal(first_index, count)
+        weak_rows, weak_first = self._averages(count, first_index // self._hop) if weak else (0, 0)
+        by_frame = self._candidates(self._spectra[tail:tail + count + weak_rows], count, weak_first)
+        # the last frames' power, kept in front for the next batch's averages (none while not braking)
+        self._tail_rows = min(self.config.weak_average_frames - 1, tail + count) if weak else 0
+        if self._tail_rows:
+            self._spectra[:self._tail_rows] = self._spectra[tail + count - self._tail_rows:tail + count]
         events: list[Event] = []
+        if not by_frame and not self._tracks and not self._dormant and not self._bad:
+            self._skip_run = 0
+            return events  # nothing sounds and nothing is open: no state to update
         for r in range(count):
             index = first_index + r * self._hop
             if self._bad and self._is_masked(index, index + self._n):
@@ -566,53 +579,48 @@ class SquealDetector:
             events += self._update_tracks(t_ns, self._drop_harmonics(peaks) if peaks else [], clipped)
         return events
 
-    def _averages(self, power: np.ndarray, frame0: int) -> tuple[np.ndarray | None, np.ndarray | None, int]:
+    def _averages(self, count: int, frame0: int) -> tuple[int, int]:
         """The averaged power spectra (the last ``weak_average_frames`` frames) at every ``WEAK_FRAME_STEP``-th
-        frame of the segment in this batch, the bins of the band that may hold a weak peak, and the batch
-        index of the first such frame; (None, None, 0) when there is none."""
+        frame of the segment in this batch, written after the batch's power spectra in ``_spectra``: how many,
+        and the batch index of the first such frame."""
         k = self.config.weak_average_frames
-        stacked = np.concatenate([self._weak_tail, power]) if self._weak_tail.size else power
-        self._weak_tail = stacked[-(k - 1):].copy()
-        skip = stacked.shape[0] - power.shape[0]
+        skip = self._tail_rows
+        stacked = self._spectra[:skip + count]  # the tail of earlier frames, then this batch's
         if stacked.shape[0] < k:
-            return None, None, 0
+            return 0, 0
         first = max(0, k - 1 - skip)  # the first frame of this batch with k frames behind it
         first += (-(frame0 + first)) % WEAK_FRAME_STEP  # every WEAK_FRAME_STEP-th frame of the segment
-        if first >= power.shape[0]:
-            return None, None, 0
+        if first >= count:
+            return 0, 0
         rows = range(first + skip, stacked.shape[0], WEAK_FRAME_STEP)
-        # the sum of the k frames up to each row as the difference of two running sums from the batch's first
-        # stacked frame (a reduction over frames adds them in order: the same numbers as a cumulative sum)
-        average = np.empty((len(rows), stacked.shape[1]))
-        for i, row in enumerate(rows):
-            total = stacked[:row + 1].sum(axis=0)
-            if row >= k:
-                total -= stacked[:row - k + 1].sum(axis=0)
-            average[i] = total
+        average = self._spectra[stacked.shape[0]:stacked.shape[0] + len(rows)]
+        # the sum of the k frames up to each row: the difference of two running sums from the first stacked
+        # frame (a sum over frames adds them in order, the numbers of a cumulative sum, which costs more for a
+        # few rows)
+        if len(rows) > 4:
+            total = np.cumsum(stacked, axis=0)
+            at = np.asarray(rows)
+            np.subtract(total[at], np.where(at[:, None] >= k, total[np.maximum(at - k, 0)], 0.0), out=average)
+        else:
+            for i, row in enumerate(rows):
+                stacked[:row + 1].sum(axis=0, out=average[i])
+                if row >= k:
+                    average[i] -= stacked[:row - k + 1].sum(axis=0)
         average /= k
-        lo, hi = self._lo - self._pad_lo, self._hi - self._pad_lo
-        # cheap first test: a bin well above the mean of its 2w + 1 neighbours (the averaged noise rarely is)
-        w = self._w
-        running = np.cumsum(average, axis=1)
-        local = (running[:, lo + w:hi + w] - running[:, lo - w - 1:hi - w - 1]) / (2 * w + 1)
-        above = average[:, lo:hi] >= (self._weak_off_factor / 3.0) / (1.0 + self._weak_off_factor / (2 * w + 1)) * local
-        if not above.any():
-            return None, None, 0
-        return average, above, first
+        return len(rows), first
 
-    def _candidates(self, power: np.ndarray, average: np.ndarray | None, above: np.ndarray | None,
-                    weak_first: int) -> dict[int, list[tuple]]:
+    def _candidates(self, spectra: np.ndarray, frames: int, weak_first: int) -> dict[int, list[tuple]]:
         """Tonal peaks per frame: (frequency, level dB, prominence dB, peak power), frame index → list, the
         averaged spectrum's weak peaks added (a fifth and sixth element: weak, family member).
 
-        In-band peaks of single frames; below the band (fundamentals of harmonic families only) those of the
-        frames that have a peak in the band, first (in descending frequency). Peaks of the averaged spectra
-        (``average``, ``above``: ``_averages``) are then added where no single-frame peak explains them.
+        In-band peaks of single frames (the first ``frames`` rows of ``spectra``); below the band (fundamentals
+        of harmonic families only) those of the frames that have a peak in the band, first (in descending
+        frequency). Peaks of the averaged spectra (the other rows: ``_averages``) are then added where no
+        single-frame peak explains them.
         """
-        found = self._search(power, average, above)
+        found = self._search(spectra, frames)
         if found is None:
             return {}
-        frames = power.shape[0]
         by_frame: dict[int, list[tuple]] = {}
         below: dict[int, list[tuple]] = {}
         weak: dict[int, list[tuple]] = {}
@@ -698,66 +706,86 @@ class SquealDetector:
                 return True
         return False
 
-    def _search(self, power: np.ndarray, average: np.ndarray | None = None,
-                above: np.ndarray | None = None) -> tuple[list, ...] | None:
+    def _search(self, spectra: np.ndarray, frames: int) -> tuple[list, ...] | None:
         """(rows, in band, frequencies, levels dB, prominences dB, peak powers) of the tonal peaks of a batch.
 
-        One search over the rows of ``power`` (single frames: the band, and below it the fundamentals of
-        harmonic families) and of ``average`` (averaged spectra, rows numbered after the frames'; in the band
-        only the bins ``above`` lets through, with the prominence over the higher background side: a tone
-        stands above the background on both sides, not merely at the edge of a band of noise, a groan's comb
-        or road noise cut off by a resonance). Cheap necessary conditions first, on whole arrays: a local
-        maximum (above its lower, not below its upper neighbour) whose own bin holds at least a fifth of the
-        level threshold's lobe power; prominence (against the off threshold: ``prominence_off_db``, for
-        averaged spectra ``weak_prominence_off_db``), level and the interpolated frequency are then computed at
-        those few bins only. Peaks come row by row, in ascending frequency.
+        One search over ``spectra``: its first ``frames`` rows are single frames (the band, and below it the
+        fundamentals of harmonic families), the others averaged spectra (weak tones: in the band, bins well
+        above the mean of their 2w + 1 neighbours only, and the prominence over the higher background side:
+        a tone stands above the background on both sides, not merely at the edge of a band of noise, a groan's
+        comb or road noise cut off by a resonance). Peaks come row by row, in ascending frequency.
+
+        Cheap necessary conditions first, on whole arrays: a local maximum (above its lower, not below its upper
+        neighbour) whose own bin holds at least a fifth of the level threshold's lobe power; prominence (against
+        the off threshold: ``prominence_off_db``, for averaged spectra ``weak_prominence_off_db``), level and the
+        interpolated frequency are then computed at those few bins only.
         """
-        frames, width = power.shape
-        spectra = power if average is None else np.concatenate([power, average])
+        width = spectra.shape[1]
         lo, band_lo, hi = self._family_lo - self._pad_lo, self._lo - self._pad_lo, self._hi - self._pad_lo
+        w, g = self._w, self._g
+        if spectra.shape[0] > frames:
+            # weak tones: a bin of the band well above the mean of its 2w + 1 neighbours (averaged noise rarely is)
+            running = np.cumsum(spectra[frames:], axis=1)
+            local = running[:, band_lo + w:hi + w] - running[:, band_lo - w - 1:hi - w - 1]
+            local /= 2 * w + 1
+            above = spectra[frames:, band_lo:hi] >= self._weak_local_factor * local
+            if not above.any():
+                spectra = spectra[:frames]
         middle = spectra[:, lo:hi]
         candidate = middle >= self._level_floor  # most bins of most frames fail this
         candidate &= middle > spectra[:, lo - 1:hi - 1]
         candidate &= middle >= spectra[:, lo + 1:hi + 1]
-        if above is not None:
+        if spectra.shape[0] > frames:
             candidate[frames:, band_lo - lo:] &= above
         at = np.flatnonzero(candidate)
         if not at.size:
             return None
-        rows, bins = np.divmod(at, hi - lo)
-        bins += lo
-        at = rows * width + bins  # flat indices into the spectra
-        w, g = self._w, self._g
-        # the neighbourhood of every candidate in one gather: background, guard, peak and lobe from it
-        # (the searched bins keep w + 1 bins from either end of a row, so it never reaches into another row)
-        around = spectra.ravel()[at[:, None] + self._offsets]
-        background = (around.sum(axis=1) - around[:, w - g:w + g + 1].sum(axis=1)) * (1.0 / (2 * (w - g)))
-        factor = self._prominence_off_factor
-        if average is not None:
-            weak = rows >= frames
-            two_sided = np.flatnonzero(weak & (bins >= band_lo))
-            if two_sided.size:
-                sides = around[two_sided]
-                background[two_sided] = np.maximum(sides[:, :w - g].mean(axis=1), sides[:, w + g + 1:].mean(axis=1))
-            factor = np.where(weak, self._weak_off_factor, factor)
+        at += (at // (hi - lo)) * (width - (hi - lo)) + lo  # flat indices into the spectra
+        # the neighbourhood of every candidate in one gather (rows of a strided view: windows of 2w + 1 bins):
+        # background, guard, peak and lobe from it (the searched bins keep w + 1 bins from either end of a
+        # row, so it never reaches into another row)
+        itemsize = spectra.itemsize
+        windows = np.ndarray((spectra.size - 2 * w, 2 * w + 1), spectra.dtype, spectra, 0, (itemsize, itemsize))
+        around = windows[at - w]
+        background = around.sum(axis=1)
+        background -= around[:, w - g:w + g + 1].sum(axis=1)
+        background *= 1.0 / (2 * (w - g))
+        threshold = background * self._prominence_off_factor
+        single = int(np.searchsorted(at, frames * width)) if spectra.shape[0] > frames else at.size
+        if single < at.size:  # averaged spectra: the higher side in the band, the weak threshold
+            weak = around[single:]
+            left = weak[:, :w - g].sum(axis=1)
+            left /= w - g
+            right = weak[:, w + g + 1:].sum(axis=1)
+            right /= w - g
+            np.copyto(background[single:], np.maximum(left, right), where=at[single:] % width >= band_lo)
+            np.multiply(background[single:], self._weak_off_factor, out=threshold[single:])
         peak3 = around[:, w - 1:w + 2].sum(axis=1)
         lobe = around[:, w - 2:w + 3].sum(axis=1)
         # thresholds on linear powers first; logarithms only for the peaks that pass
-        keep = (peak3 >= factor * background) & (lobe >= self._level_lobe_power)
+        keep = peak3 >= threshold
+        keep &= lobe >= self._level_lobe_power
         keep = np.flatnonzero(keep)
         if not keep.size:
             return None
-        rows, bins, peak3, background, lobe = rows[keep], bins[keep], peak3[keep], background[keep], lobe[keep]
-        p_m, p_0, p_p = around[keep, w - 1], around[keep, w], around[keep, w + 1]
+        at, peak3, background, lobe = at[keep], peak3[keep], background[keep], lobe[keep]
+        rows, bins = np.divmod(at, width)
         with np.errstate(divide="ignore", invalid="ignore"):
-            prominence_db = 10 * np.log10(peak3 / (3 * background))
-            level_db = 10 * np.log10(lobe * (self._scale / 2.0))
-            l_m, l_0, l_p = np.log(p_m), np.log(p_0), np.log(p_p)
+            logs = np.log(around[keep, w - 1:w + 2])
+            l_m, l_0, l_p = logs[:, 0], logs[:, 1], logs[:, 2]
             denominator = l_m - 2 * l_0 + l_p
-            delta = np.where(denominator < 0, 0.5 * (l_m - l_p) / np.where(denominator < 0, denominator, -1.0), 0.0)
-        frequency = (bins + self._pad_lo + delta) * self._df
+            curved = denominator < 0
+            delta = np.where(curved, 0.5 * (l_m - l_p) / np.where(curved, denominator, -1.0), 0.0)
+            background *= 3
+            prominence_db = np.log10(np.divide(peak3, background, out=peak3))
+            prominence_db *= 10
+            lobe *= self._scale / 2.0
+            level_db = np.log10(lobe, out=lobe)
+            level_db *= 10
+        frequency = bins + self._pad_lo + delta
+        frequency *= self._df
         return (rows.tolist(), (bins >= band_lo).tolist(), frequency.tolist(), level_db.tolist(),
-                prominence_db.tolist(), p_0.tolist())
+                prominence_db.tolist(), around[keep, w].tolist())
 
     def _drop_harmonics(self, peaks: list[tuple[float, float, float, float]]) -> list:
         """Keep the strongest in-band peaks that are not harmonics (aliased too) of a stronger kept peak
@@ -834,6 +862,8 @@ class SquealDetector:
         return max(self.config.track_tolerance_hz, self.config.track_tolerance_relative * frequency)
 
     def _update_tracks(self, t_ns: int, peaks: list, clipped: bool) -> list[Event]:
+        if not peaks and not self._tracks:
+            return self._expire_dormant(t_ns)  # only ended events waiting for their merge gap
         events: list[Event] = []
         free = list(peaks)
         for track in sorted(self._tracks, key=lambda tr: -tr.levels_db[-1]):
