@@ -27,7 +27,8 @@ Usage::
     python benchmarks/replay.py                 # 10 min: floor, replay, replay --rerun save, memory
     python benchmarks/replay.py --long          # and the 60-minute drive for the memory check
     python benchmarks/replay.py --minutes 2 --no-rerun
-    python benchmarks/replay.py --profile       # also the replay's top functions (cProfile)
+    python benchmarks/replay.py --profile       # also the top functions of both replays (cProfile, extra
+                                                # untimed runs: the profiler's overhead stays out of the ratios)
 """
 
 from __future__ import annotations
@@ -174,7 +175,8 @@ def main() -> None:
     parser.add_argument("--long-minutes", type=float, default=60.0, help=argparse.SUPPRESS)
     parser.add_argument("--sample-rate", type=int, default=51200)
     parser.add_argument("--no-rerun", action="store_true", help="skip the replay with --rerun save")
-    parser.add_argument("--profile", action="store_true", help="print the replay's top functions")
+    parser.add_argument("--profile", action="store_true",
+                        help="print the top functions of both replays (extra, untimed runs)")
     parser.add_argument("--repeat", type=int, default=3, help="rounds of floor, replay, replay --rerun save")
     args = parser.parse_args()
 
@@ -187,7 +189,7 @@ def main() -> None:
         cpu_rounds: list[tuple[float, float, float | None]] = []
         for k in range(args.repeat):  # floor, replay, replay --rerun save in turn: each round sees the same load
             floor_s, samples, floor_cpu_s = floor(drive)
-            plain = replay(drive, folder, rerun=False, profile=args.profile and k == 0)
+            plain = replay(drive, folder, rerun=False)
             rerun = None if args.no_rerun else replay(drive, folder, rerun=True)
             rounds.append((floor_s, plain, rerun))
             cpu_rounds.append((floor_cpu_s, plain["cpu_s"], rerun["cpu_s"] if rerun else None))
@@ -236,7 +238,11 @@ def main() -> None:
             print(f"    .rrd size                         {rerun['rrd_mb']:6.0f} MB "
                   f"({rerun['rrd_mb'] / args.minutes:.1f} MB per minute of data)")
         if args.profile:
-            print("\nreplay profile (cProfile, by own time):\n" + plain["profile"])
+            print("\nreplay profile (cProfile, by own time; an extra run):\n"
+                  + replay(drive, folder, rerun=False, profile=True)["profile"])
+            if not args.no_rerun:
+                print("\nreplay --rerun save profile (cProfile, by own time; an extra run):\n"
+                      + replay(drive, folder, rerun=True, profile=True)["profile"])
 
         print("\npeak memory of the replay process (VmHWM):")
         peaks = [(args.minutes, plain["vmhwm_kb"])]
