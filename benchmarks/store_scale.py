@@ -90,6 +90,13 @@ class Filler:
     def wheel_id(self, vehicle: str, wheel: str) -> str:
         return self.wheel_ids.get((vehicle, wheel), f"{vehicle}/{wheel}")
 
+    def stored_recordings(self) -> int:
+        """How many synthesised recordings the store at ``path`` already holds (a kept store is grown further)."""
+        from squealguard.service.store import EventStore
+
+        with EventStore(self.path, create=False) as store:
+            return sum(1 for r in store.recordings() if r.recording_id.startswith("bench"))
+
     def fill_to(self, events: int) -> float:
         """Add recordings until the store holds ``events`` synthesised events; the time it took, s."""
         from squealguard.detectors.events import Event
@@ -99,6 +106,9 @@ class Filler:
         t0 = time.perf_counter()
         target = events // EVENTS_PER_RECORDING
         with EventStore(self.path) as store:
+            # filling only: without an fsync per transaction (what is timed later runs with the store's own
+            # durable settings, each command opening the store afresh)
+            store._db.execute("PRAGMA synchronous = OFF")
             while self.recordings < target:
                 r = self.recordings
                 vehicle = self.vehicles[r % VEHICLES]
@@ -130,21 +140,26 @@ class StoreClock:
     """Time spent in the store's public methods and in ``wheel_risk`` while it is installed (a replay's commit)."""
 
     METHODS = ("begin_recording", "write_event", "write_events", "finish_recording", "identify_drive",
-               "write_recording_stats", "wheel_damage", "wheel_unknown_damage_events", "risk_events",
-               "recording_stats", "adopt_recording_id", "event_recordings", "recording")
+               "write_recording_stats", "write_brake_applications", "wheel_damage", "wheel_unknown_damage_events",
+               "risk_events", "wheel_life", "recording_stats", "adopt_recording_id", "event_recordings", "recording")
 
     def __init__(self) -> None:
         self.seconds = 0.0
+        self._depth = 0
         self._saved: list[tuple[object, str, Any]] = []
 
     def _timed(self, function: Callable[..., Any]) -> Callable[..., Any]:
         @functools.wraps(function)
         def wrapper(*args: Any, **kwargs: Any) -> Any:
+            if self._depth:  # a timed method inside another (wheel_risk reads the store): counted once
+                return function(*args, **kwargs)
+            self._depth += 1
             t0 = time.perf_counter()
             try:
                 return function(*args, **kwargs)
             finally:
                 self.seconds += time.perf_counter() - t0
+                self._depth -= 1
         return wrapper
 
     def __enter__(self) -> StoreClock:
@@ -171,11 +186,44 @@ def best_of(repeat: int, function: Callable[[], Any]) -> float:
     return min(times)
 
 
-def measure(path: Path, wheel_id: str, out: Path, repeat: int) -> dict[str, float]:
+#: The aims (s) each figure is printed beside: a command a user waits for answers within a second at 10⁶ events.
+AIMS_S = {"events --wheel": 1.0, "events --wheel --since": 1.0, "wheel show": 1.0, "wheel list": 1.0,
+          "report --wheel (store part)": 1.0, "replay commit (store part)": 1.0}
+
+
+class Clock:
+    """Time spent in some functions while installed (``(owner, name)`` pairs)."""
+
+    def __init__(self, targets: list[tuple[object, str]]) -> None:
+        self.targets = targets
+        self.seconds = 0.0
+        self._saved: list[tuple[object, str, Any]] = []
+
+    def __enter__(self) -> Clock:
+        for owner, name in self.targets:
+            original = getattr(owner, name)
+            self._saved.append((owner, name, original))
+
+            def timed(*args: Any, _original: Callable[..., Any] = original, **kwargs: Any) -> Any:
+                t0 = time.perf_counter()
+                try:
+                    return _original(*args, **kwargs)
+                finally:
+                    self.seconds += time.perf_counter() - t0
+            setattr(owner, name, functools.wraps(original)(timed))
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for owner, name, original in reversed(self._saved):
+            setattr(owner, name, original)
+
+
+def measure(path: Path, wheel_id: str, out: Path, repeat: int, advise: bool = False) -> dict[str, float]:
     """The interactive commands' times (s) and a demo replay's commit on the store as it is now."""
     from squealguard.recordings import example_file
 
     from squealguard.cli.main import main
+    from squealguard.service import report
     from squealguard.service.store import EventStore
 
     with EventStore(path, create=False) as store:
@@ -184,13 +232,31 @@ def measure(path: Path, wheel_id: str, out: Path, repeat: int) -> dict[str, floa
     store_arg = ["--store", str(path)]
     times = {
         "events --wheel": best_of(repeat, lambda: quiet(lambda: main(["events", "--wheel", wheel_id, *store_arg]))),
+        "events --wheel --limit 0": best_of(repeat, lambda: quiet(
+            lambda: main(["events", "--wheel", wheel_id, "--limit", "0", *store_arg]))),
         "events --wheel --since": best_of(repeat, lambda: quiet(
             lambda: main(["events", "--wheel", wheel_id, "--since", since, *store_arg]))),
         "wheel show": best_of(repeat, lambda: quiet(lambda: main(["wheel", "show", wheel_id, *store_arg]))),
         "wheel list": best_of(repeat, lambda: quiet(lambda: main(["wheel", "list", *store_arg]))),
-        "report --wheel": best_of(repeat, lambda: quiet(
-            lambda: main(["report", "--wheel", wheel_id, "--out", str(out), *store_arg]))),
     }
+    parts, wholes = [], []
+    for _ in range(repeat):
+        with Clock([(report, "collect")]) as clock:
+            t0 = time.perf_counter()
+            quiet(lambda: main(["report", "--wheel", wheel_id, "--out", str(out), *store_arg]))
+            wholes.append(time.perf_counter() - t0)
+        parts.append(clock.seconds)
+    times["report --wheel (store part)"] = min(parts)
+    times["report --wheel, whole"] = min(wholes)
+    if advise:
+        from squealguard.service import design_advice
+
+        with Clock([(design_advice, "collect")]) as clock:
+            t0 = time.perf_counter()
+            quiet(lambda: main(["advise", "--out", str(out / "advice"), *store_arg]))
+            whole = time.perf_counter() - t0
+        times["advise (store part)"] = clock.seconds
+        times["advise, whole"] = whole
     commits, wholes = [], []
     for _ in range(repeat):
         with StoreClock() as clock:
@@ -210,31 +276,60 @@ def main() -> int:
     parser.add_argument("--repeat", type=int, default=3, help="runs of each command; the best is taken")
     parser.add_argument("--dir", default=None, help="where the temporary store goes (default: the system's tmp; "
                         "10⁶ events need ≈ 16 GB free)")
+    parser.add_argument("--keep", default=None, metavar="DIR",
+                        help="keep one store per size in DIR (fleet-N.db, each grown from a copy of the one before) "
+                        "and reuse them in the next run instead of filling again")
+    parser.add_argument("--from", dest="source", default=None, metavar="DIR",
+                        help="with --keep: start a size that is not kept yet from DIR/fleet-N.db (kept by an earlier "
+                        "run, e.g. of an older schema), copied and upgraded when opened; the upgrade is timed")
+    parser.add_argument("--advise", type=int, default=10_000, metavar="N",
+                        help="time 'advise' (every squeal event of the store) up to this size (default 10⁴)")
     args = parser.parse_args()
     sizes = sorted(int(float(s)) for s in args.sizes.split(","))
     os.environ.setdefault("RERUN_TELEMETRY_ENABLED", "false")
+    from squealguard.service.store import EventStore
 
-    with tempfile.TemporaryDirectory(dir=args.dir) as tmp:
-        folder = Path(tmp)
+    with contextlib.ExitStack() as stack:
+        if args.keep:
+            folder = Path(args.keep)
+            folder.mkdir(parents=True, exist_ok=True)
+        else:
+            folder = Path(stack.enter_context(tempfile.TemporaryDirectory(dir=args.dir)))
         templates, vehicle, wheel_id = demo_run(folder)
-        path = folder / "fleet.db"
-        filler = Filler(path, templates, vehicle, wheel_id)
+        filler = Filler(folder / "fleet.db", templates, vehicle, wheel_id)
         print(f"store: {EVENTS_PER_RECORDING} events per recording, {VEHICLES} vehicles × 2 wheels; wheel "
               f"{wheel_id}; templates: {len(templates)} demo events; repeat {args.repeat}, best taken",
               flush=True)
         rows: list[tuple[int, float, float, dict[str, float]]] = []
         for size in sizes:
+            migrate_s = None
+            if args.keep:  # one store per size
+                path = folder / f"fleet-{size}.db"
+                source = Path(args.source) / path.name if args.source else None
+                if not path.exists() and source is not None and source.exists():
+                    shutil.copyfile(source, path)
+                    t0 = time.perf_counter()
+                    EventStore(path).close()  # the upgrade to this squealguard's schema, if it is older
+                    migrate_s = time.perf_counter() - t0
+                elif not path.exists() and filler.path.exists():
+                    shutil.copyfile(filler.path, path)  # grown from the size before
+                filler.path = path
+                if path.exists():
+                    filler.recordings = filler.stored_recordings()
             fill_s = filler.fill_to(size)
-            size_gb = path.stat().st_size / 1e9
-            times = measure(path, wheel_id, folder / "report", args.repeat)
+            size_gb = filler.path.stat().st_size / 1e9
+            times = measure(filler.path, wheel_id, folder / "report", args.repeat, advise=size <= args.advise)
             shutil.rmtree(folder / "report", ignore_errors=True)
             rows.append((size, fill_s, size_gb, times))
+            upgrade = "" if migrate_s is None else f", upgraded from {source} in {migrate_s:.1f} s"
             print(f"\n{size:>9,} events, {filler.recordings:,} recordings, {size_gb:.2f} GB "
-                  f"(filled in {fill_s:.0f} s):", flush=True)
+                  f"(filled in {fill_s:.0f} s{upgrade}):", flush=True)
             for name, seconds in times.items():
-                growth = seconds / rows[0][3][name]
-                print(f"  {name:<28} {seconds * 1e3:9.1f} ms   ×{growth:6.2f} since {rows[0][0]:,} "
-                      f"(events ×{size / rows[0][0]:,.0f})", flush=True)
+                first = next(r[3][name] for r in rows if name in r[3])
+                aim = AIMS_S.get(name)
+                verdict = "" if aim is None else f"   aim ≤ {aim:g} s: {'met' if seconds <= aim else 'NOT met'}"
+                print(f"  {name:<28} {seconds * 1e3:9.1f} ms   ×{seconds / first:6.2f} since {rows[0][0]:,} "
+                      f"(events ×{size / rows[0][0]:,.0f}){verdict}", flush=True)
     return 0
 
 

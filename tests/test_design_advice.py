@@ -123,7 +123,8 @@ class _Store:
     def wheels(self) -> list[tuple[str, float, int]]:
         return [("w", 0.0, len(self.rows))]
 
-    def events(self, wheel_id: str | None = None, kind: str | None = None, tracks: bool = True) -> list[dict]:
+    def events(self, wheel_id: str | None = None, kind: str | None = None, tracks: bool = True,
+               **_: object) -> list[dict]:  # data_keys, track_arrays: the rows are given whole
         return self.rows
 
 

@@ -258,7 +258,7 @@ def test_an_old_store_is_migrated_in_place(drives, tmp_path) -> None:
         assert [e["recording_id"] for e in store.events()] == [row.recording_id]
         assert store.wheel_damage("front") == 0.5
     version = sqlite3.connect(path).execute("SELECT value FROM meta WHERE key = 'schema_version'").fetchone()
-    assert version == ("2",)
+    assert version == ("3",)  # migrated on to the current schema (3: tracks table, life summaries)
 
 
 # -- simulate --------------------------------------------------------------------------------------------

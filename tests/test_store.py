@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+import re
 import sqlite3
 import subprocess
 import sys
@@ -173,3 +175,184 @@ def test_risk_events_give_the_risk_of_the_whole_payloads(tmp_path):
         assert [e["event_id"] for e in store.risk_events("wheel-A")] == [
             e["event_id"] for e in store.events(wheel_id="wheel-A", kind="squeal")]
         assert [r["wheel_id"] for r in store.recording_stats(wheel_id="wheel-A")] == ["wheel-A"]
+
+
+# -- schema version 3: tracks in their own table, life summaries, the upgrade of a version 2 store --------------
+#: The tables and indices of a version 2 store, as the squealguard of issue 17 created them.
+V2_SCHEMA = """
+CREATE TABLE meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
+CREATE TABLE recordings (recording_id TEXT PRIMARY KEY, path TEXT NOT NULL, size_bytes INTEGER, vehicle TEXT,
+    status TEXT NOT NULL CHECK (status IN ('running', 'complete', 'partial', 'interrupted')), detail TEXT, pid INTEGER,
+    host TEXT, started_utc TEXT NOT NULL, finished_utc TEXT, sink_errors TEXT, content_id TEXT, start_ns INTEGER,
+    end_ns INTEGER, duplicate_of TEXT, sketch TEXT);
+CREATE TABLE events (event_id TEXT PRIMARY KEY, recording_id TEXT NOT NULL REFERENCES recordings(recording_id),
+    kind TEXT NOT NULL, wheel TEXT NOT NULL, wheel_id TEXT, start_ns INTEGER NOT NULL, end_ns INTEGER,
+    resonant INTEGER, damage REAL, payload TEXT NOT NULL);
+CREATE INDEX events_by_wheel ON events (wheel_id, start_ns);
+CREATE INDEX events_by_recording ON events (recording_id, start_ns);
+CREATE TABLE recording_stats (recording_id TEXT NOT NULL REFERENCES recordings(recording_id), wheel TEXT NOT NULL,
+    wheel_id TEXT, brake_applications INTEGER NOT NULL, data_seconds REAL, start_ns INTEGER, distance_km REAL,
+    PRIMARY KEY (recording_id, wheel));
+CREATE INDEX events_risk ON events (wheel_id, kind, start_ns, event_id, recording_id, end_ns, damage,
+    CASE WHEN json_valid(payload) THEN json_extract(payload, '$.data.damage_by_sn_curve') END);
+INSERT INTO meta VALUES ('schema_version', '2'), ('application', 'squealguard');
+"""
+
+
+def _v2_store(path, events: int = 12) -> list[dict]:
+    """A version 2 store written the way that version wrote it (the whole event, tracks included, in the payload):
+    two recordings of wheel-A (the second a duplicate), one of wheel-B, a damaged payload; the events' records."""
+    curves = {"nominal": 1e-3, "basquin_m3": 3.3e-4}
+    db = sqlite3.connect(path)
+    db.executescript(V2_SCHEMA)
+    records = []
+    for r, (rid, wheel_id, duplicate_of) in enumerate((("rec1", "wheel-A", None), ("rec2", "wheel-A", "rec1"),
+                                                       ("rec3", "wheel-B", None))):
+        db.execute("INSERT INTO recordings (recording_id, path, vehicle, status, started_utc, duplicate_of) VALUES "
+                   "(?, ?, 'bike-1', 'complete', ?, ?)", (rid, f"{rid}.mcap", f"2026-01-0{r + 1}", duplicate_of))
+        db.execute("INSERT INTO recording_stats VALUES (?, 'front', ?, 3, 60.0, ?, 0.5)", (rid, wheel_id, r * NS))
+        for i in range(events):
+            start = (100 * r + 5 * i) * NS
+            track = [[start / NS + k * 0.1, 1700.0 + k / 3] for k in range(30)]
+            data = {"index": i, "frequency_hz": 1700.0 + i, "damage": None if i == 5 else 1e-4 * (i + 1),
+                    "frequency_track": track, "twist_track": [[t, 1e-3] for t, _ in track],
+                    "damage_by_sn_curve": None if i == 5 else curves}
+            if i == 5:
+                data["damage_unknown_reason"] = "no wheel geometry"
+            event = Event("squeal" if i % 4 else "hub_mode", "front", start, start + NS, "front/caliper_accel",
+                          data).scoped(rid, "bike-1", wheel_id)
+            record = event.to_dict()
+            payload = json.dumps(record, allow_nan=False)
+            if rid == "rec3" and i == 2:
+                payload = payload[:40]  # a damaged payload: shown from its columns
+            db.execute("INSERT INTO events VALUES (?, ?, ?, 'front', ?, ?, ?, NULL, ?, ?)",
+                       (event.event_id, rid, event.kind, wheel_id, event.start_ns, event.end_ns,
+                        data["damage"], payload))
+            records.append(record | {"recording_id": rid, "wheel_id": wheel_id, "recording_status": "complete"})
+    db.commit()
+    db.close()
+    return records
+
+
+def test_a_version_2_store_is_upgraded_in_place(tmp_path, caplog):
+    """Tracks move to ``event_tracks``, summaries are built, the version becomes 3; every reader gives what the
+    version 2 rows held (the whole events, the risk from parsing them)."""
+    from squealguard.service.risk import risk_from_life, wheel_risk
+
+    path = tmp_path / "v2.db"
+    records = _v2_store(path)
+    with EventStore(path, create=False) as store:
+        assert "upgraded to schema version 3" in caplog.text
+        counted = [r for r in records if r["recording_id"] != "rec2"]
+        events = store.events()
+        intact = [e for e in events if not e.get("payload_damaged")]
+        assert len(events) == len(counted) and len(intact) == len(counted) - 1
+        assert intact == [r for r in counted if not (r["recording_id"] == "rec3" and r["data"]["index"] == 2)]
+        assert all("frequency_track" not in e["data"] for e in store.events(tracks=False))
+        for wheel_id in ("wheel-A", "wheel-B"):
+            assert wheel_risk(store, wheel_id) == risk_from_life(wheel_id, store.events(wheel_id=wheel_id),
+                                                                 store.recording_stats())
+        assert [(w, n) for w, _, n in store.wheels()] == [("wheel-A", 9), ("wheel-B", 9)]
+        assert store.wheel_damage("wheel-A") == pytest.approx(1e-4 * (sum(range(1, 13)) - 6))  # every kind, as before
+        assert {r.recording_id: r.events for r in store.recordings()} == {"rec1": 12, "rec2": 12, "rec3": 12}
+    db = sqlite3.connect(path)
+    assert db.execute("SELECT value FROM meta WHERE key = 'schema_version'").fetchone() == ("3",)
+    assert db.execute("SELECT COUNT(*) FROM event_tracks").fetchone() == (35,)  # all but the damaged one
+    assert db.execute("SELECT COUNT(*) FROM events WHERE payload LIKE '%[[%'").fetchone() == (0,)
+    indices = {r[0] for r in db.execute("SELECT name FROM sqlite_master WHERE type = 'index'")}
+    assert {"events_by_wheel_time", "events_by_time", "events_by_recording_wheel", "life_by_recording"} <= indices
+    assert not {"events_risk", "events_by_wheel", "events_by_recording"} & indices
+    db.close()
+
+
+@pytest.mark.parametrize("sql_json", [True, False])
+def test_an_interrupted_upgrade_is_taken_up_again(tmp_path, monkeypatch, sql_json):
+    """Killed after the tracks moved (small transactions), before the summaries: the next open finishes the
+    upgrade, and what the store reads is the same either way; by SQLite's JSON functions or in Python."""
+    from squealguard.service import store as store_module
+
+    path = tmp_path / "v2.db"
+    records = _v2_store(path, events=8)
+    monkeypatch.setattr(store_module, "_MIGRATION_CHUNK", 5)
+    if not sql_json:
+        monkeypatch.setattr(EventStore, "_json_functions", lambda self: False)
+    real = EventStore._rebuild_summaries
+
+    def crash(self, *args):
+        raise RuntimeError("power cut")
+
+    monkeypatch.setattr(EventStore, "_rebuild_summaries", crash)
+    with pytest.raises(RuntimeError, match="power cut"):
+        EventStore(path)
+    db = sqlite3.connect(path)
+    assert db.execute("SELECT value FROM meta WHERE key = 'schema_version'").fetchone() == ("2",)
+    assert db.execute("SELECT COUNT(*) FROM event_tracks").fetchone()[0] > 0
+    db.close()
+    monkeypatch.setattr(EventStore, "_rebuild_summaries", real)
+    with EventStore(path) as store:
+        events = [e for e in store.events(include_duplicates=True) if not e.get("payload_damaged")]
+        intact = [r for r in records if not (r["recording_id"] == "rec3" and r["data"]["index"] == 2)]
+        assert [e | {"duplicate_of": None} for e in events] == [r | {"duplicate_of": None} for r in intact]
+        assert store.wheel_unknown_damage_events("wheel-A") == 1
+
+
+@pytest.mark.parametrize(("version", "expected"), [("4", "schema version 4 is newer than this squealguard (3)"),
+                                                   ("0", "schema version 0 is not one squealguard ever wrote")])
+def test_a_store_of_an_unknown_schema_is_refused_untouched(tmp_path, version, expected):
+    path = tmp_path / "s.db"
+    with EventStore(path) as store:
+        store.begin_recording("r", "a.mcap", "bike")
+    db = sqlite3.connect(path)
+    db.execute("UPDATE meta SET value = ? WHERE key = 'schema_version'", (version,))
+    db.commit()
+    db.close()
+    before = path.read_bytes()
+    for create in (True, False):
+        with pytest.raises(StoreError, match=re.escape(expected)):
+            EventStore(path, create=create)
+    assert path.read_bytes() == before
+
+
+def test_summaries_follow_every_write(tmp_path):
+    """An event written again under another wheel, a rerun, a renamed run: the summaries (and so the risk and the
+    damage) stay those of the events."""
+    from squealguard.service.risk import risk_from_life, wheel_risk
+
+    def agree(store: EventStore) -> None:
+        for wheel_id in ("wheel-A", "wheel-B"):
+            events = store.events(wheel_id=wheel_id)
+            assert wheel_risk(store, wheel_id) == risk_from_life(wheel_id, events, store.recording_stats())
+            assert store.wheel_damage(wheel_id) == pytest.approx(sum(e["data"]["damage"] or 0 for e in events))
+
+    with EventStore(tmp_path / "s.db") as store:
+        store.begin_recording("rec1", "a.mcap", "bike-1")
+        store.write_events("rec1", [(squeal(1.0 + i, 1e-3 * (i + 1), i), "wheel-A") for i in range(4)])
+        agree(store)
+        store.write_event("rec1", squeal(1.0, 5e-3, 0), "wheel-B")  # the same event id, now on wheel B
+        agree(store)
+        assert [(w, n) for w, _, n in store.wheels()] == [("wheel-A", 3), ("wheel-B", 1)]
+        assert store.recording("rec1").events == 4
+        assert store.adopt_recording_id("rec1", "rec1b")
+        agree(store)
+        assert store.wheel_life("wheel-A").recordings == {"rec1b"}
+        store.begin_recording("rec1b", "a.mcap", "bike-1")  # a rerun starts from nothing
+        assert store.wheels() == [] and store.recording("rec1b").events == 0
+
+
+def test_events_last_gives_the_latest_oldest_first(tmp_path, capsys):
+    from squealguard.cli.main import main
+
+    path = tmp_path / "s.db"
+    with EventStore(path) as store:
+        store.begin_recording("r", "a.mcap", "bike")
+        store.write_events("r", [(squeal(10.0 + i, 1e-4, i), "front") for i in range(7)])
+        store.finish_recording("r", partial=False)
+        assert [e["data"]["index"] for e in store.events(last=3)] == [4, 5, 6]
+        assert [e["data"]["index"] for e in store.events(wheel_id="front", last=30)] == list(range(7))
+    assert main(["events", "--wheel", "front", "--limit", "2", "--store", str(path)]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert len(out) == 4 and "earlier ones left out: --limit 0 shows all" in out[-1]
+    assert main(["events", "--limit", "0", "--store", str(path)]) == 0
+    assert len(capsys.readouterr().out.splitlines()) == 8
+    assert main(["events", "--json", "--store", str(path)]) == 0
+    assert len(json.loads(capsys.readouterr().out)) == 7  # --json: all, unless --limit says otherwise

@@ -127,3 +127,58 @@ def test_is_event_store_tells_a_store_from_other_files(tmp_path: Path) -> None:
     assert is_event_store(tmp_path / "s.db")
     assert not is_event_store(other) and not is_event_store(tmp_path / "text.db")
     assert not is_event_store(tmp_path / "missing.db")
+
+
+def test_tracks_are_packed_exactly_and_read_back_as_written(tmp_path: Path) -> None:
+    """Float series are packed (a BLOB), other series stay JSON; both read back key for key, in order; as arrays
+    for a numeric reader; a damaged packed series is left out with a warning, the event still shown."""
+    import numpy as np
+
+    path = tmp_path / "s.db"
+    odd = squeal(30.0, 2).with_data(twist_track=[[30.0, 1], [30.1, None]])  # ints and nulls: JSON text
+    with EventStore(path) as store:
+        store.begin_recording("r", "a.mcap", "bike")
+        store.write_events("r", [(squeal(10.0, 0), "front"), (squeal(20.0, 1, frequency_hz=1.0 / 3), "front"),
+                                 (odd, "front")])
+        events = store.events()
+        arrays = store.events(track_arrays=True)
+    written = [squeal(10.0, 0), squeal(20.0, 1, frequency_hz=1.0 / 3), odd]
+    for event, original in zip(events, written, strict=True):
+        assert event["data"] == original.to_dict()["data"]
+        assert list(event["data"]) == list(original.to_dict()["data"])  # the keys keep their order
+    assert isinstance(arrays[0]["data"]["frequency_track"], np.ndarray)
+    assert arrays[0]["data"]["frequency_track"].shape == (40, 2)
+    np.testing.assert_array_equal(arrays[0]["data"]["frequency_track"], events[0]["data"]["frequency_track"])
+    assert np.isnan(arrays[2]["data"]["twist_track"][1, 1])  # kept as JSON text; a null is NaN in an array
+    db = sqlite3.connect(path)
+    assert [r[0] for r in db.execute("SELECT typeof(tracks) FROM event_tracks ORDER BY event_id")].count("blob") == 2
+    db.execute("UPDATE event_tracks SET tracks = substr(tracks, 1, 30) WHERE typeof(tracks) = 'blob'")
+    db.commit()
+    db.close()
+    with EventStore(path, create=False) as store:
+        damaged = store.events()
+    assert [e["data"].get("frequency_track") for e in damaged[:2]] == [None, None]
+    assert damaged[0]["data"]["damage"] == 1e-4
+
+
+def test_data_keys_read_only_those_fields(tmp_path: Path) -> None:
+    path = tmp_path / "s.db"
+    with EventStore(path) as store:
+        store.begin_recording("r", "a.mcap", "bike")
+        store.write_events("r", [(squeal(10.0 + 5 * i, i, note="x"), "front") for i in range(3)])
+        store.finish_recording("r", partial=False)
+        full = store.events()
+        lean = store.events(data_keys=("frequency_hz", "twist_track", "missing"))
+        one = store.events(data_keys=("index",), tracks=False)
+    for a, b, c in zip(full, lean, one, strict=True):
+        assert b["data"] == {"frequency_hz": a["data"]["frequency_hz"], "twist_track": a["data"]["twist_track"]}
+        assert {k: b[k] for k in ("event_id", "kind", "wheel", "start_ns", "end_ns")} == {
+            k: a[k] for k in ("event_id", "kind", "wheel", "start_ns", "end_ns")}
+        assert c["data"] == {"index": a["data"]["index"]} and c["recording_id"] == "r"
+    db = sqlite3.connect(path)
+    db.execute("UPDATE events SET payload = substr(payload, 1, 30) WHERE start_ns = ?", (10 * NS,))
+    db.commit()
+    db.close()
+    with EventStore(path, create=False) as store:
+        (damaged, *_) = store.events(data_keys=("frequency_hz",))
+    assert damaged["payload_damaged"].startswith("not JSON") and damaged["data"] == {}

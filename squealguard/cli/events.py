@@ -20,13 +20,23 @@ EPILOG = """\
 examples:
   squealguard events
   squealguard events --wheel front --since 2026-06-01T08:00:00 --kind squeal
-  squealguard events --json"""
+  squealguard events --json
+  squealguard events --wheel front --limit 0        # every event of the wheel, however many
+
+The table shows the latest 1000 events of the selection unless --limit says otherwise;
+--json prints all of them unless --limit is given."""
+
+#: Rows of the table by default (the latest ones): a wheel of a large store holds 10⁴ events and more.
+DEFAULT_TABLE_LIMIT = 1000
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--wheel", metavar="ID", help="only this wheel id")
     parser.add_argument("--since", metavar="TIME", help="ISO time (UTC) or seconds since the epoch")
     parser.add_argument("--kind", choices=("squeal", "hub_mode", "hub_mode_drift"))
+    parser.add_argument("--limit", metavar="N", type=_limit, default=None,
+                        help=f"only the latest N events, still oldest first; 0: all (default: {DEFAULT_TABLE_LIMIT} "
+                        "in the table, all with --json)")
     add_json_option(parser, "print the events as one JSON array")
     add_store_option(parser)
     parser.set_defaults(func=run_events)
@@ -85,11 +95,29 @@ def _sn_range(data: dict) -> str:
     return f"{min(values):.2e}–{max(values):.2e}" if values else "-"
 
 
+def _limit(text: str) -> int:
+    """``--limit``: a count of events, 0 for all."""
+    try:
+        value = int(text)
+    except ValueError:
+        value = -1
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected a number of events (0 for all), got {text!r}")
+    return value
+
+
 def run_events(args: argparse.Namespace) -> int:
+    limit = args.limit if args.limit is not None else 0 if args.json else DEFAULT_TABLE_LIMIT
+    since_ns = parse_since(args.since)
     store = open_store(args, create=False)
-    events = store.events(wheel_id=args.wheel, since_ns=parse_since(args.since), kind=args.kind,
-                          tracks=args.json)  # the tracks only for the full record
-    store.close()
+    try:  # one more than shown: whether earlier events were left out
+        events = store.events(wheel_id=args.wheel, since_ns=since_ns, kind=args.kind,
+                              tracks=args.json, last=limit + 1 if limit else None)  # tracks only for the full record
+    finally:
+        store.close()
+    earlier = len(events) > limit if limit else False
+    if earlier:
+        events = events[1:]
     if args.json:
         print(json.dumps(jsonable(events), indent=2, allow_nan=False))  # strict JSON, whatever the store holds
         return 0
@@ -110,4 +138,6 @@ def run_events(args: argparse.Namespace) -> int:
               f"{'yes' if d.get('resonant') else '':>4} {fmt(twist and twist * 1e3, '10.3f'):>10} "
               + (f"{fmt(d.get(SPL_DBA), '6.1f'):>6} " if sound else "")
               + f"{_damage(e):>9} {_sn_range(d):>17}  {e['recording_id'][:12]}{status}")
+    if earlier:
+        print(f"(the latest {limit} events shown; earlier ones left out: --limit 0 shows all, --since a time)")
     return 0

@@ -60,10 +60,10 @@ def run_wheel_show(args: argparse.Namespace) -> int:
 
     store = open_store(args, create=False)
     try:
-        events = [e for e in store.events(wheel_id=args.wheel_id, tracks=False) if e["kind"] == "squeal"]
-        recordings = {r.recording_id: r for r in store.recordings()}
-        known = ", ".join(w for w, _, _ in store.wheels()) or "none"
+        events = store.events(wheel_id=args.wheel_id, kind="squeal", tracks=False)
+        recordings = {rid: store.recording(rid) for rid in dict.fromkeys(e["recording_id"] for e in events)}
         risk = wheel_risk(store, args.wheel_id) if events else None
+        known = "" if events else ", ".join(w for w, _, _ in store.wheels()) or "none"
         store_path = str(store.path)
     finally:
         store.close()
@@ -81,7 +81,7 @@ def run_wheel_show(args: argparse.Namespace) -> int:
                         "damage": d.get("damage"), "damage_sn_range": _sn_range(d),
                         "damage_unknown_reason": d.get("damage_unknown_reason"),
                         "cumulative_damage": running if closed else None, "recording_id": e["recording_id"],
-                        "recording": recordings[e["recording_id"]].path if e["recording_id"] in recordings
+                        "recording": recordings[e["recording_id"]].path if recordings.get(e["recording_id"])
                         else None, "recording_status": e["recording_status"],
                         "payload_damaged": e.get("payload_damaged")})
     if args.json:

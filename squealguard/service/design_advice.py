@@ -77,10 +77,11 @@ def _number(value: Any) -> float | None:
 
 
 def _track(data: dict[str, Any], key: str, start_s: float, end_s: float) -> tuple[np.ndarray, np.ndarray]:
-    """A ``[[t_s, value], …]`` series of an event inside [start_s, end_s], finite points only."""
+    """A ``[[t_s, value], …]`` series of an event (a list, or an (n, 2) array as the store reads it for advice)
+    inside [start_s, end_s], finite points only."""
     raw = data.get(key)
     try:
-        points = np.asarray(raw if raw else [], dtype=float)
+        points = np.asarray(raw if raw is not None and len(raw) else [], dtype=float)
     except (TypeError, ValueError):
         return np.zeros(0), np.zeros(0)
     if points.ndim != 2 or points.shape[1] != 2:
@@ -115,11 +116,18 @@ def _history(event: dict[str, Any], design: dict[str, Any], f_t: np.ndarray, f_v
                         float(design.get("mean_stress_pa") or 0.0), _number(d.get("damage")), d.get("resonant"))
 
 
+#: The squeal data the advice reads (``EventStore.events(data_keys=…)``): the rest of each record is not parsed.
+ADVICE_KEYS = ("wheel_type", "wheel_design", "resonant", "frequency_hz", "frequency_track", "twist_track",
+               "pressure_mean_bar", "speed_mean_kmh", "temperature_mean_c", "hub_frequency_source", "hub_frequency_hz",
+               "hub_damping_ratio", "twist_measured_rad", "twist_predicted_rad", "stress_per_rad_pa",
+               "static_stress_pa", "damage")
+
+
 def _squeal_events(store: EventStore) -> Iterator[dict[str, Any]]:
     """Every stored squeal event, one wheel at a time: one wheel's events with their tracks in memory, not all."""
     for wheel_id, _, squeals in store.wheels():
         if squeals:
-            yield from store.events(wheel_id=wheel_id, kind="squeal")
+            yield from store.events(wheel_id=wheel_id, kind="squeal", data_keys=ADVICE_KEYS, track_arrays=True)
 
 
 def collect(store: EventStore, wheel_type: str | None = None) -> tuple[dict[str, WheelTypeData], list[str]]:
@@ -169,7 +177,7 @@ def collect(store: EventStore, wheel_type: str | None = None) -> tuple[dict[str,
         notes.append(f"{untyped} closed squeal event{'s' if untyped > 1 else ''} stored without a wheel type "
                      "(stored before design advice existed): replay them to include them")
     if wheel_type is not None and not types:
-        known = sorted({e["data"].get("wheel_type") for e in store.events(kind="squeal", tracks=False)
+        known = sorted({e["data"].get("wheel_type") for e in store.events(kind="squeal", data_keys=("wheel_type",))
                         if isinstance(e["data"].get("wheel_type"), str)})
         raise UsageError(f"wheel type {wheel_type!r}: no squeal events of it in the store {store.path}; known wheel "
                          f"types: {', '.join(known) or 'none'}")

@@ -23,15 +23,13 @@ from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
-from squealguard.detectors.events import DAMAGE, DAMAGE_UNKNOWN_REASON
-from squealguard.ingest.blocks import NS_PER_S
+from squealguard.service.life_summary import DAMAGE_BY_SN_CURVE as DAMAGE_BY_SN_CURVE  # the key, re-exported
+from squealguard.service.life_summary import LifeSummary, summarise
 from squealguard.twin.fatigue import RISK_THRESHOLDS, RISK_UNKNOWN, remaining_life, risk_rule
 from squealguard.twin.sn_library import SN_CURVE_NAMES
 
 #: Version of :meth:`WheelRisk.to_json` (the ``risk`` object of every output).
 RISK_SCHEMA_VERSION = 1
-#: Event data key: the event's damage under each S–N alternative, {name: damage} (twin stage).
-DAMAGE_BY_SN_CURVE = "damage_by_sn_curve"
 
 
 @dataclass(frozen=True)
@@ -222,16 +220,6 @@ def _severity(level: str) -> int:
 
 
 # -- computing ---------------------------------------------------------------------------------------------------
-def _unknown_reason(data: Mapping[str, Any]) -> str:
-    reason = data.get(DAMAGE_UNKNOWN_REASON)
-    if reason:
-        return str(reason)
-    for note in data.get("twin_notes") or ():
-        if "damage" in str(note):
-            return str(note)
-    return "damage not computed"
-
-
 def risk_from_life(wheel_id: str, events: Iterable[Mapping[str, Any]],
                    stats: Iterable[Mapping[str, Any]]) -> WheelRisk:
     """The risk of a wheel from its stored events and ``recording_stats`` rows (the rule of docs/risk.md).
@@ -245,46 +233,52 @@ def risk_from_life(wheel_id: str, events: Iterable[Mapping[str, Any]],
     stats
         ``EventStore.recording_stats`` rows; rows of other wheels are ignored.
     """
-    squeal = [e for e in events if e.get("kind") == "squeal" and e.get("wheel_id", wheel_id) == wheel_id]
-    counted = sorted((e for e in squeal if e.get("end_ns") is not None), key=lambda e: (e["start_ns"], e["event_id"]))
-    open_events = len(squeal) - len(counted)
+    return risk_from_summary(wheel_id, summarise(events, wheel_id), stats)
+
+
+def risk_from_summary(wheel_id: str, life: LifeSummary, stats: Iterable[Mapping[str, Any]]) -> WheelRisk:
+    """The risk of a wheel from the summary of its counted squeal events (:func:`risk_from_life`'s rule).
+
+    ``life``: the merged summaries of the wheel's counted recordings (``EventStore.wheel_life``), exact sums:
+    the same risk, bit for bit, as from the events themselves.
+    """
     rows = [s for s in stats if s.get("wheel_id") == wheel_id]
-    known = [e for e in counted if e["data"].get(DAMAGE) is not None]
-    unknown = Counter(_unknown_reason(e["data"]) for e in counted if e["data"].get(DAMAGE) is None)
-    damage_known = math.fsum(float(e["data"][DAMAGE]) for e in known)
-    squeal_hours = math.fsum((e["end_ns"] - e["start_ns"]) / NS_PER_S for e in counted) / 3600.0
+    unknown = life.unknown_counts()
+    damage_known = life.damage_known
+    squeal_hours = life.squeal_hours
     notes: list[str] = []
     by_curve: list[tuple[str, float]] = []
-    missing = sum(1 for e in known if not isinstance(e["data"].get(DAMAGE_BY_SN_CURVE), Mapping))
+    missing = life.without_curves
     without: list[str] = []  # curves some stored event has no damage for (stored before the curve existed)
     for name in SN_CURVE_NAMES:
         if name == "nominal":
             by_curve.append((name, damage_known))
         elif not missing:
-            values = [e["data"][DAMAGE_BY_SN_CURVE].get(name) for e in known]
-            if any(v is None for v in values):
+            if life.curve_events.get(name, 0) < life.known_events:
                 without.append(name)
                 continue
-            by_curve.append((name, math.fsum(float(v) for v in values)))
+            by_curve.append((name, math.fsum(life.curve_partials.get(name, ()))))
     if missing:
         notes.append(f"{missing} events were stored without their damage under the S–N alternatives "
                      "(replay them for the range)")
     if without:
         notes.append(f"S–N curves {', '.join(without)} left out of the range: some events were stored before them "
                      "(replay them)")
-    if open_events:
-        notes.append(f"{open_events} squeal events of interrupted runs are still open (no end, no damage): "
+    if life.open_events:
+        notes.append(f"{life.open_events} squeal events of interrupted runs are still open (no end, no damage): "
                      "not counted")
-    recordings_with_events = {e.get("recording_id") for e in counted}
+    recordings_with_events = life.recordings
     with_stats = {s["recording_id"] for s in rows}
     complete_stats = bool(rows) and recordings_with_events <= with_stats
     distances = [s.get("distance_km") for s in rows]
     distance = (math.fsum(distances) if complete_stats and all(d is not None for d in distances) else None)
     applications = sum(int(s["brake_applications"]) for s in rows) if complete_stats else None
+    counted = life.closed_events
     has_data = bool(counted) or any((s.get("data_seconds") or 0) > 0 for s in rows)
+    unknown_total = sum(n for _, n in unknown)
     unknown_text = None
     if unknown:
-        unknown_text = f"{sum(unknown.values())} of {len(counted)} squeal events ({', '.join(unknown)})"
+        unknown_text = f"{unknown_total} of {counted} squeal events ({', '.join(r for r, _ in unknown)})"
     if not has_data:
         level, rule = RISK_UNKNOWN, "UNKNOWN: no data of this wheel in the store"
         levels = tuple((name, RISK_UNKNOWN) for name, _ in by_curve)
@@ -292,11 +286,12 @@ def risk_from_life(wheel_id: str, events: Iterable[Mapping[str, Any]],
     else:
         level, rule = risk_rule(damage_known, _life(damage_known, squeal_hours), unknown_text)
         levels = tuple((name, risk_rule(d, _life(d, squeal_hours), unknown_text)[0]) for name, d in by_curve)
-        unknown_count = sum(unknown.values())
+        unknown_count = unknown_total
         level, rule = _spread_floor(level, rule, levels)
-    return WheelRisk(wheel_id, level, rule, len(counted), open_events, unknown_count,
-                     tuple(unknown.most_common()), damage_known, tuple(by_curve), levels, squeal_hours, distance,
-                     applications, len(recordings_with_events | with_stats), has_data, tuple(notes))
+    return WheelRisk(wheel_id, level, rule, counted, life.open_events, unknown_count,
+                     tuple(Counter(dict(unknown)).most_common()), damage_known, tuple(by_curve), levels,
+                     squeal_hours, distance, applications, len(recordings_with_events | with_stats), has_data,
+                     tuple(notes))
 
 
 def _spread_floor(level: str, rule: str, levels: tuple[tuple[str, str], ...]) -> tuple[str, str]:
@@ -318,9 +313,9 @@ def _life(damage: float, squeal_hours: float) -> float | None:
 def wheel_risk(store: Any, wheel_id: str) -> WheelRisk:
     """The risk of ``wheel_id`` from what ``store`` (an ``EventStore``) holds: the one definition.
 
-    Reads only what the rule needs (``EventStore.risk_events``: the damage column and three small payload
-    fields extracted by SQLite; the wheel's ``recording_stats`` rows), not whole event payloads: the pipeline
-    recomputes the risk at each closed squeal, so a full parse would grow with the square of a campaign
-    (``benchmarks/risk.py``).
+    Reads only what the rule needs: the summaries of the wheel's counted recordings (``EventStore.wheel_life``,
+    kept by the store at each write: one row per recording, not per event) and its ``recording_stats`` rows.
+    The pipeline recomputes the risk at each closed squeal, and ``wheel list`` for every wheel of a fleet
+    (``benchmarks/store_scale.py``, ``benchmarks/risk.py``).
     """
-    return risk_from_life(wheel_id, store.risk_events(wheel_id), store.recording_stats(wheel_id=wheel_id))
+    return risk_from_summary(wheel_id, store.wheel_life(wheel_id), store.recording_stats(wheel_id=wheel_id))

@@ -42,7 +42,10 @@ import math
 import os
 import socket
 import sqlite3
+import struct
+import sys
 import time
+from array import array
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -50,6 +53,8 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any, TypeVar
 from urllib.request import pathname2url
+
+import numpy as np
 
 from squealguard.detectors.events import Event
 from squealguard.errors import InputError
@@ -62,12 +67,16 @@ from squealguard.service.identity import (
     same_samples,
 )
 from squealguard.service.identity import recording_id as _recording_id
+from squealguard.service.life_summary import LifeSummary, summarise
 from squealguard.sinks.guard import SinkFailure
 
 #: 2: recording ids hash content and vehicle; ``recordings`` has ``content_id``, ``start_ns``, ``end_ns``,
-#: ``duplicate_of`` and ``sketch``. A version 1 store is migrated in place when opened (:meth:`EventStore._migrate`);
-#: older squealguard versions refuse a version 2 store (they would count duplicate drives twice).
-SCHEMA_VERSION = 2
+#: ``duplicate_of`` and ``sketch``.
+#: 3: a squeal's time series live in ``event_tracks`` (the payload keeps a null in their place), a summary of each
+#: recording's life per wheel in ``life_summaries``, ``recordings.event_count``; indices for the commands' queries.
+#: Older stores are migrated in place when opened writable (:meth:`EventStore._migrate`); older squealguard
+#: versions refuse a newer store (they would count duplicate drives twice, or miss the tracks).
+SCHEMA_VERSION = 3
 #: File name of the default store, in the user's data directory (:func:`default_store_path`).
 DEFAULT_STORE_NAME = "events.db"
 
@@ -89,7 +98,8 @@ CREATE TABLE IF NOT EXISTS recordings (
     start_ns INTEGER,
     end_ns INTEGER,
     duplicate_of TEXT,
-    sketch TEXT
+    sketch TEXT,
+    event_count INTEGER NOT NULL DEFAULT 0
 );
 CREATE TABLE IF NOT EXISTS events (
     event_id TEXT PRIMARY KEY,
@@ -103,9 +113,36 @@ CREATE TABLE IF NOT EXISTS events (
     damage REAL,
     payload TEXT NOT NULL
 );
-CREATE INDEX IF NOT EXISTS events_by_wheel ON events (wheel_id, start_ns);
-CREATE INDEX IF NOT EXISTS events_by_recording ON events (recording_id, start_ns);
 """
+#: Schema version 3: the tables and indices added to a version 2 store (also part of a new store).
+_SCHEMA_3 = """
+CREATE TABLE IF NOT EXISTS event_tracks (
+    event_id TEXT PRIMARY KEY,
+    tracks TEXT NOT NULL
+);
+CREATE TABLE IF NOT EXISTS life_summaries (
+    recording_id TEXT NOT NULL,
+    wheel_id TEXT NOT NULL,
+    events INTEGER NOT NULL,
+    squeal_events INTEGER NOT NULL,
+    damage REAL NOT NULL,
+    unknown_damage_events INTEGER NOT NULL,
+    life TEXT NOT NULL,
+    PRIMARY KEY (wheel_id, recording_id)
+);
+CREATE INDEX IF NOT EXISTS life_by_recording ON life_summaries (recording_id);
+CREATE INDEX IF NOT EXISTS events_by_wheel_time ON events (wheel_id, start_ns, event_id);
+CREATE INDEX IF NOT EXISTS events_by_recording_wheel ON events (recording_id, wheel_id, start_ns);
+CREATE INDEX IF NOT EXISTS events_by_time ON events (start_ns, event_id);
+CREATE INDEX IF NOT EXISTS recordings_by_vehicle ON recordings (vehicle, start_ns);
+CREATE INDEX IF NOT EXISTS recordings_duplicates ON recordings (duplicate_of) WHERE duplicate_of IS NOT NULL;
+"""
+#: Indices of earlier versions that version 3 replaces: ``events_by_wheel_time`` and ``events_by_recording_wheel``
+#: begin with ``events_by_wheel`` and ``events_by_recording``; ``events_risk`` (the risk's payload fields) is no
+#: longer read: the risk reads ``life_summaries``.
+_OLD_INDICES = ("events_by_wheel", "events_by_recording", "events_risk")
+#: Rows per transaction when a version 2 store's tracks are moved (:meth:`EventStore._move_tracks`).
+_MIGRATION_CHUNK = 2000
 
 #: Per recording and wheel: how many brake applications the run saw (the denominator of the noise
 #: occurrence in ``squealguard report`` and of the damage rate per application), how much data it read
@@ -126,6 +163,7 @@ CREATE TABLE IF NOT EXISTS recording_stats (
     PRIMARY KEY (recording_id, wheel)
 )
 """
+_STATS_INDEX = "CREATE INDEX IF NOT EXISTS recording_stats_by_wheel ON recording_stats (wheel_id)"
 _STATS_DISTANCE_COLUMN = "ALTER TABLE recording_stats ADD COLUMN distance_km REAL"
 #: Per recording and wheel, every brake application the run saw with its brake state (mean pressure, speed at
 #: its start and end, mean disc temperature): the denominators of ``squealguard report``'s occurrence per
@@ -166,18 +204,10 @@ _COUNTED = "recording_id NOT IN (SELECT recording_id FROM recordings WHERE dupli
 #: every write and delete of its row and the creation of the index.
 _RISK_FIELDS = tuple(f"CASE WHEN json_valid(payload) THEN json_extract(payload, '$.data.{key}') END"
                      for key in ("damage_by_sn_curve", "damage_unknown_reason", "twin_notes"))
-#: An index that holds everything :meth:`EventStore.risk_events` reads, the payload fields included (an index
-#: on expressions): the query never reads the payloads (≈ 15 kB each, in overflow pages), so the wheel's risk,
-#: recomputed at each closed squeal, costs ≈ 2 µs per stored event instead of ≈ 500 µs (``benchmarks/risk.py``).
-#: No schema version change: created when a store is opened (built once over an existing store's events);
-#: SQLite keeps it up to date, older squealguard versions ignore it.
-#: The payload keys that hold a squeal's time series (``[[t_s, value], …]``), left out by ``events(tracks=False)``.
+#: The payload keys that hold a squeal's time series (``[[t_s, value], …]``, ≈ 80 % of a squeal's record): stored
+#: in ``event_tracks`` (one JSON object per event), a null in their place in the payload; left out by
+#: ``events(tracks=False)``.
 _TRACK_KEYS = ("frequency_track", "twist_track")
-#: The payload without them, by SQLite; a damaged payload (not JSON) as it is (:meth:`EventStore._event_of`).
-_PAYLOAD_WITHOUT_TRACKS = ("CASE WHEN json_valid(e.payload) THEN json_remove(e.payload, "
-                           f"{', '.join(repr(f'$.data.{key}') for key in _TRACK_KEYS)}) ELSE e.payload END")
-_RISK_INDEX = ("CREATE INDEX IF NOT EXISTS events_risk ON events (wheel_id, kind, start_ns, event_id, recording_id, "
-               f"end_ns, damage, {', '.join(_RISK_FIELDS)})")
 
 
 log = logging.getLogger(__name__)
@@ -286,6 +316,100 @@ def _json_or_none(text: Any, kind: type) -> Any:
 
 def _is_number(value: Any) -> bool:
     return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def _extracted(payload: Any) -> list[Any] | None:
+    """The values ``events(data_keys=…)`` had SQLite take out of a payload (``[null, [v1, v2, …]]``), None if it
+    did not (a damaged payload, given whole)."""
+    if not (isinstance(payload, str) and payload.startswith("[null,")):
+        return None
+    value = _json_or_none(payload, list)
+    return value[1] if value is not None and len(value) == 2 and isinstance(value[1], list) else None
+
+
+def _plain_key(key: str) -> bool:
+    """Whether ``key`` can go into an SQLite JSON path as it is (letters, digits, underscores)."""
+    return key.isidentifier() and key.isascii()
+
+
+def _strict_object(text: Any) -> dict[str, Any] | None:
+    """``text`` parsed as a JSON object without NaN or Infinity in it, else None (a damaged payload)."""
+    constants: list[str] = []
+    try:
+        value = json.loads(text, parse_constant=constants.append) if isinstance(text, str) else None
+    except (ValueError, RecursionError):
+        return None
+    return value if isinstance(value, dict) and not constants else None
+
+
+def _split_tracks(record: dict[str, Any]) -> bytes | str | None:
+    """Take an event record's time series (``_TRACK_KEYS``) out of it, a null in their place (so the keys keep
+    their order); the series packed (:func:`_pack_tracks`), else as one JSON object; None if it has none."""
+    data = record.get("data")
+    if not isinstance(data, dict):
+        return None
+    tracks = {key: data[key] for key in _TRACK_KEYS if data.get(key) is not None}
+    if not tracks:
+        return None
+    for key in tracks:
+        data[key] = None
+    return _pack_tracks(tracks) or json.dumps(tracks, allow_nan=False)
+
+
+#: ``event_tracks.tracks`` packed (a BLOB): this prefix, then per series its key (1 byte of length, UTF-8), its
+#: number of points (uint32) and its points as little-endian float64 (t, value) pairs: 2.5× smaller and ≈ 5× faster
+#: to read than the same series as JSON text, and exact (a float64 is a float64). Series of anything else (ints,
+#: nulls, other shapes) are kept as JSON text; the upgrade of a version 2 store writes JSON text (SQLite moves it).
+_TRACKS_MAGIC = b"SGT1"
+_BIG_ENDIAN = sys.byteorder == "big"
+
+
+def _pack_tracks(tracks: dict[str, Any]) -> bytes | None:
+    """``tracks`` ({key: [[t, value], …]}) packed, or None unless every point is a pair of finite floats."""
+    parts = [_TRACKS_MAGIC]
+    for key, points in tracks.items():
+        name = key.encode()
+        if not isinstance(points, list) or len(name) > 255 or not all(
+                type(p) is list and len(p) == 2 and type(p[0]) is float and type(p[1]) is float for p in points):
+            return None
+        values = array("d", [v for p in points for v in p])
+        if not all(map(math.isfinite, values)):
+            return None
+        if _BIG_ENDIAN:
+            values.byteswap()
+        parts += [bytes([len(name)]), name, struct.pack("<I", len(points)), values.tobytes()]
+    return b"".join(parts)
+
+
+def _unpack_tracks(blob: bytes, arrays: bool = False) -> dict[str, Any] | None:
+    """The series of a packed ``event_tracks.tracks`` (:func:`_pack_tracks`), as lists of [t, value] or (with
+    ``arrays``) float64 arrays of shape (n, 2); None if it is damaged."""
+    if not blob.startswith(_TRACKS_MAGIC):
+        return None
+    out: dict[str, Any] = {}
+    i = len(_TRACKS_MAGIC)
+    try:
+        while i < len(blob):
+            size = blob[i]
+            key = blob[i + 1:i + 1 + size].decode()
+            (count,) = struct.unpack_from("<I", blob, i + 1 + size)
+            i += 5 + size
+            chunk = blob[i:i + 16 * count]
+            if len(chunk) != 16 * count:
+                return None
+            i += 16 * count
+            if arrays:
+                out[key] = np.frombuffer(chunk, dtype="<f8").reshape(count, 2)
+                continue
+            values = array("d")
+            values.frombytes(chunk)
+            if _BIG_ENDIAN:
+                values.byteswap()
+            flat = values.tolist()
+            out[key] = list(map(list, zip(flat[::2], flat[1::2], strict=True)))
+    except (struct.error, UnicodeDecodeError, IndexError):
+        return None
+    return out
 
 
 #: The first 16 bytes of every SQLite database file.
@@ -456,7 +580,6 @@ class EventStore:
         self._add_sink_errors_column()
         self._migrate()
         self._set_wal()
-        self._add_risk_index()
 
     def _open_read_only(self) -> None:
         """Open a store this process cannot write: ``mode=ro``, else ``immutable`` (no WAL files can be created).
@@ -491,7 +614,7 @@ class EventStore:
         self._check_existing()
         columns = {row[1] for row in self._db.execute("PRAGMA table_info(recordings)")}
         version = self._schema_version()
-        if version < SCHEMA_VERSION or not {"sink_errors", *_IDENTITY_COLUMNS} <= columns:
+        if version < SCHEMA_VERSION or not {"sink_errors", "event_count", *_IDENTITY_COLUMNS} <= columns:
             raise StoreError(f"{self.path}: a store of an earlier squealguard (schema version {version}) must be "
                              "upgraded, which needs write access; make it writable once (any command upgrades it)")
 
@@ -511,7 +634,7 @@ class EventStore:
         then finds the tables; every statement is idempotent.
         """
         with self._transaction():
-            for statement in (_SCHEMA + ";" + _STATS_SCHEMA).split(";"):
+            for statement in (_SCHEMA + ";" + _STATS_SCHEMA + ";" + _STATS_INDEX + ";" + _SCHEMA_3).split(";"):
                 if statement.strip():
                     self._db.execute(statement)
             self._db.execute("INSERT OR IGNORE INTO meta VALUES ('schema_version', ?)", (str(SCHEMA_VERSION),))
@@ -546,16 +669,10 @@ class EventStore:
         version = self._schema_version()
         if version > SCHEMA_VERSION:
             raise StoreError(f"{self.path}: store schema version {version} is newer than this squealguard "
-                             f"({SCHEMA_VERSION}); it was left untouched")
-
-    def _add_risk_index(self) -> None:
-        """The index :meth:`risk_events` reads from (``_RISK_INDEX``); skipped where SQLite has no JSON functions."""
-        try:
-            self._db.execute(_RISK_INDEX)
-        except sqlite3.OperationalError as exc:
-            if "json_extract" not in str(exc):
-                raise
-            log.debug("%s: no JSON functions in this SQLite: the wheel's risk parses the payloads", self.path)
+                             f"({SCHEMA_VERSION}); it was left untouched: use a squealguard that knows it")
+        if version < 1:
+            raise StoreError(f"{self.path}: store schema version {version} is not one squealguard ever wrote "
+                             f"(1 … {SCHEMA_VERSION}): a damaged event store; it was left untouched")
 
     def _add_sink_errors_column(self) -> None:
         columns = {row[1] for row in self._db.execute("PRAGMA table_info(recordings)")}
@@ -564,6 +681,12 @@ class EventStore:
                 self._db.execute(_SINK_ERRORS_COLUMN)
 
     def _migrate(self) -> None:
+        """Bring an older store to :data:`SCHEMA_VERSION` in place, one version after the other."""
+        self._migrate_to_2()
+        if self._schema_version() < 3 or not self._has_table("life_summaries"):
+            self._migrate_to_3()
+
+    def _migrate_to_2(self) -> None:
         """Bring a version 1 store to version 2 in place: the identity columns, and the recording ids.
 
         Version 1 ids were the content fingerprint alone (``@start-end`` appended for a window); they become
@@ -573,7 +696,7 @@ class EventStore:
         """
         columns = {row[1] for row in self._db.execute("PRAGMA table_info(recordings)")}
         version = int(self._db.execute("SELECT value FROM meta WHERE key = 'schema_version'").fetchone()[0])
-        if version >= SCHEMA_VERSION and set(_IDENTITY_COLUMNS) <= columns:
+        if version >= 2 and set(_IDENTITY_COLUMNS) <= columns:
             return
         tables = {r[0] for r in self._db.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
         with self._transaction():
@@ -597,7 +720,104 @@ class EventStore:
                         "s.recording_id = recordings.recording_id), end_ns = (SELECT MIN(s.start_ns) + "
                         "CAST(MAX(s.data_seconds) * 1e9 AS INTEGER) FROM recording_stats s WHERE "
                         "s.recording_id = recordings.recording_id) WHERE start_ns IS NULL")
-            self._db.execute("UPDATE meta SET value = ? WHERE key = 'schema_version'", (str(SCHEMA_VERSION),))
+            self._db.execute("UPDATE meta SET value = '2' WHERE key = 'schema_version'")
+
+    def _migrate_to_3(self) -> None:
+        """Bring a version 2 store to version 3 in place: tracks in their own table, per-wheel life summaries.
+
+        Each step can be interrupted (a kill, a full disk) and is taken up again by the next open: the tracks
+        move in transactions of :data:`_MIGRATION_CHUNK` events (an event whose payload still holds its
+        tracks is read as before); the version is set last, with the summaries, in one transaction.
+        """
+        log.warning("%s: upgrading the event store to schema version %d (the events' time series move to their "
+                    "own table; a summary per recording and wheel): once, and it takes a while on a large store",
+                    self.path, SCHEMA_VERSION)
+        t0 = time.monotonic()
+        with self._transaction():
+            if "event_count" not in {row[1] for row in self._db.execute("PRAGMA table_info(recordings)")}:
+                self._db.execute("ALTER TABLE recordings ADD COLUMN event_count INTEGER NOT NULL DEFAULT 0")
+            for statement in _SCHEMA_3.split(";"):
+                if statement.strip():
+                    self._db.execute(statement)
+            for name in _OLD_INDICES:
+                self._db.execute(f"DROP INDEX IF EXISTS {name}")
+            if self._has_table("recording_stats"):
+                self._db.execute(_STATS_INDEX)
+        moved = self._move_tracks() if self._json_functions() else self._move_tracks_parsed()
+        with self._transaction():
+            self._db.execute("UPDATE recordings SET event_count = (SELECT COUNT(*) FROM events e WHERE "
+                             "e.recording_id = recordings.recording_id)")
+            summaries = self._rebuild_summaries()
+            self._db.execute("UPDATE meta SET value = '3' WHERE key = 'schema_version'")
+        log.warning("%s: upgraded to schema version %d in %.1f s (%d events' tracks moved, %d summaries)", self.path,
+                    SCHEMA_VERSION, time.monotonic() - t0, moved, summaries)
+
+    def _move_tracks(self) -> int:
+        """Move the tracks still in the events' payloads to ``event_tracks`` (by SQLite's JSON functions, in
+        transactions of :data:`_MIGRATION_CHUNK` rows); how many events had some.
+
+        Payloads that are not strict JSON (damaged: not JSON, NaN or Infinity in them) are left as they are.
+        """
+        has_tracks = ("json_valid(payload) AND instr(payload, 'NaN') = 0 AND instr(payload, 'Infinity') = 0 AND ("
+                      + " OR ".join(f"json_type(payload, '$.data.{key}') = 'array'" for key in _TRACK_KEYS) + ")")
+        tracks = ", ".join(f"'{key}', json_extract(payload, '$.data.{key}')" for key in _TRACK_KEYS)
+        nulls = ", ".join(f"'$.data.{key}', NULL" for key in _TRACK_KEYS)
+        moved = 0
+        last = self._db.execute("SELECT COALESCE(MIN(rowid), 0) - 1 FROM events").fetchone()[0]
+        top = self._db.execute("SELECT COALESCE(MAX(rowid), 0) FROM events").fetchone()[0]
+        while last < top:
+            upto = last + _MIGRATION_CHUNK
+            with self._transaction():
+                moved += self._db.execute(
+                    f"INSERT OR REPLACE INTO event_tracks (event_id, tracks) SELECT event_id, json_object({tracks}) "
+                    f"FROM events WHERE rowid > ? AND rowid <= ? AND {has_tracks}", (last, upto)).rowcount
+                self._db.execute(f"UPDATE events SET payload = json_replace(payload, {nulls}) WHERE rowid > ? AND "
+                                 f"rowid <= ? AND {has_tracks}", (last, upto))
+            last = upto
+        return moved
+
+    def _rebuild_summaries(self) -> int:
+        """Every ``life_summaries`` row from the stored events, in one pass (inside a transaction); how many."""
+        self._db.execute("DELETE FROM life_summaries")
+        counts = {(r, w): [n, squeal, []] for r, w, n, squeal in self._db.execute(
+            "SELECT recording_id, wheel_id, COUNT(*), COALESCE(SUM(kind = 'squeal'), 0) FROM events "
+            "WHERE wheel_id IS NOT NULL GROUP BY recording_id, wheel_id")}
+        for rid, wheel_id, damage in self._db.execute(
+                f"SELECT recording_id, wheel_id, damage FROM events WHERE wheel_id IS NOT NULL AND {_NUMERIC_DAMAGE}"):
+            counts[rid, wheel_id][2].append(float(damage))
+        lives: dict[tuple[str, str], LifeSummary] = {}
+        for wheel_id, in self._db.execute("SELECT DISTINCT wheel_id FROM events WHERE wheel_id IS NOT NULL").fetchall():
+            for event in self._risk_rows("wheel_id = ?", (wheel_id,), wheel_id):
+                lives.setdefault((event["recording_id"], wheel_id), LifeSummary()).add_event(event)
+        self._db.executemany(
+            "INSERT INTO life_summaries (recording_id, wheel_id, events, squeal_events, damage, unknown_damage_events, "
+            "life) VALUES (?, ?, ?, ?, ?, ?, ?)",
+            [(rid, wheel_id, n, squeal, math.fsum(damages), life.closed_events - life.known_events,
+              json.dumps(life.to_json()))
+             for (rid, wheel_id), (n, squeal, damages) in sorted(counts.items())
+             for life in [lives.get((rid, wheel_id), LifeSummary())]])
+        return len(counts)
+
+    def _move_tracks_parsed(self) -> int:
+        """:meth:`_move_tracks` where SQLite has no JSON functions: the payloads parsed in Python."""
+        moved = 0
+        last = -1
+        while True:
+            with self._transaction():
+                rows = self._db.execute("SELECT rowid, event_id, payload FROM events WHERE rowid > ? ORDER BY rowid "
+                                        "LIMIT ?", (last, _MIGRATION_CHUNK)).fetchall()
+                for rowid, event_id, payload in rows:
+                    record = _strict_object(payload)
+                    split = _split_tracks(record) if record is not None else None
+                    if split is not None:
+                        self._db.execute("UPDATE events SET payload = ? WHERE rowid = ?",
+                                         (json.dumps(record, allow_nan=False), rowid))
+                        self._db.execute("INSERT OR REPLACE INTO event_tracks (event_id, tracks) VALUES (?, ?)",
+                                         (event_id, split))
+                        moved += 1
+            if len(rows) < _MIGRATION_CHUNK:
+                return moved
+            last = rows[-1][0]
 
     @contextmanager
     def _transaction(self) -> Iterator[None]:
@@ -640,7 +860,10 @@ class EventStore:
     def begin_recording(self, recording_id: str, path: str, vehicle: str, size_bytes: int | None = None) -> None:
         """Start (or restart) a run of a recording: earlier events of it are replaced."""
         with self._transaction():
+            self._db.execute("DELETE FROM event_tracks WHERE event_id IN (SELECT event_id FROM events WHERE "
+                             "recording_id = ?)", (recording_id,))
             self._db.execute("DELETE FROM events WHERE recording_id = ?", (recording_id,))
+            self._db.execute("DELETE FROM life_summaries WHERE recording_id = ?", (recording_id,))
             self._db.execute(
                 "INSERT OR REPLACE INTO recordings (recording_id, path, size_bytes, vehicle, status, detail, pid, "
                 "host, started_utc, finished_utc) VALUES (?, ?, ?, ?, 'running', NULL, ?, ?, ?, NULL)",
@@ -655,7 +878,7 @@ class EventStore:
             For an event time the store cannot hold (a damaged input; nothing is written), and every
             SQLite failure (full disk, locked, read-only: the write is rolled back whole).
         """
-        self._write_rows([self._event_row(recording_id, event, wheel_id)])
+        self._write_rows(recording_id, [self._event_row(recording_id, event, wheel_id)])
 
     def write_events(self, recording_id: str, events: Sequence[tuple[Event, str | None]]) -> None:
         """Write (or update) several events of one run in one transaction: all of them, or none.
@@ -669,16 +892,54 @@ class EventStore:
         StoreError
             As :meth:`write_event`; an absurd time in any event stores none of them.
         """
-        self._write_rows([self._event_row(recording_id, event, wheel_id) for event, wheel_id in events])
+        self._write_rows(recording_id, [self._event_row(recording_id, event, wheel_id) for event, wheel_id in events])
 
-    def _write_rows(self, rows: list[tuple[Any, ...]]) -> None:
+    def _write_rows(self, recording_id: str, rows: list[tuple[Any, ...]]) -> None:
+        """The events, their tracks, the summaries of the wheels they touch and the run's event count: one
+        transaction."""
         with self._transaction():
+            # an event written again may have been stored under another wheel (or run): that summary changes too
+            touched = {(recording_id, row[4]) for row in rows}
+            ids = [row[0] for row in rows]
+            for i in range(0, len(ids), 500):
+                part = ids[i:i + 500]
+                touched |= set(self._db.execute(f"SELECT recording_id, wheel_id FROM events WHERE event_id IN "
+                                                f"({', '.join('?' * len(part))})", part).fetchall())
             self._db.executemany(
                 "INSERT OR REPLACE INTO events (event_id, recording_id, kind, wheel, wheel_id, start_ns, end_ns, "
-                "resonant, damage, payload) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?)", rows)
+                "resonant, damage, payload) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?)", [row[:10] for row in rows])
+            self._db.executemany("DELETE FROM event_tracks WHERE event_id = ?",
+                                 [(row[0],) for row in rows if row[10] is None])
+            self._db.executemany("INSERT OR REPLACE INTO event_tracks (event_id, tracks) VALUES (?, ?)",
+                                 [(row[0], row[10]) for row in rows if row[10] is not None])
+            for rid, wheel_id in sorted((r, w) for r, w in touched if w is not None):
+                self._refresh_summary(rid, wheel_id)
+            for rid in sorted({r for r, _ in touched}):
+                self._db.execute("UPDATE recordings SET event_count = (SELECT COUNT(*) FROM events WHERE "
+                                 "recording_id = ?) WHERE recording_id = ?", (rid, rid))
+
+    def _refresh_summary(self, recording_id: str, wheel_id: str) -> None:
+        """Rewrite the ``life_summaries`` row of a recording's wheel from its stored events (inside a transaction)."""
+        counts = self._db.execute(
+            "SELECT COUNT(*), COALESCE(SUM(kind = 'squeal'), 0) FROM events WHERE recording_id = ? AND wheel_id = ?",
+            (recording_id, wheel_id)).fetchone()
+        self._db.execute("DELETE FROM life_summaries WHERE recording_id = ? AND wheel_id = ?", (recording_id, wheel_id))
+        if not counts[0]:
+            return
+        events = self._risk_rows("recording_id = ? AND wheel_id = ?", (recording_id, wheel_id), wheel_id)
+        life = summarise(events)
+        damage = math.fsum(float(d) for (d,) in self._db.execute(
+            f"SELECT damage FROM events WHERE recording_id = ? AND wheel_id = ? AND {_NUMERIC_DAMAGE}",
+            (recording_id, wheel_id)))
+        self._db.execute(
+            "INSERT INTO life_summaries (recording_id, wheel_id, events, squeal_events, damage, unknown_damage_events, "
+            "life) VALUES (?, ?, ?, ?, ?, ?, ?)",
+            (recording_id, wheel_id, counts[0], counts[1], damage, life.closed_events - life.known_events,
+             json.dumps(life.to_json())))
 
     def _event_row(self, recording_id: str, event: Event, wheel_id: str | None) -> tuple[Any, ...]:
-        """The ``events`` row of an event, checked (absurd times are a :class:`StoreError`)."""
+        """The ``events`` row of an event and its tracks' JSON (or None), checked (absurd times are a
+        :class:`StoreError`)."""
         for what, t_ns in (("start", event.start_ns), ("end", event.end_ns)):
             if t_ns is not None and not (isinstance(t_ns, int) and 0 <= t_ns <= MAX_TIME_NS):
                 raise StoreError(f"{self.path}: event {event.event_id} ({event.kind} on {event.wheel}) has an "
@@ -687,10 +948,12 @@ class EventStore:
         if damage is not None and not _is_number(damage):
             damage = None  # NaN or inf: unknown (the payload says null), never a number that poisons the sum
         resonant = event.data.get("resonant")
-        payload = json.dumps(event.to_dict(), allow_nan=False)
+        record = event.to_dict()
+        tracks = _split_tracks(record)
+        payload = json.dumps(record, allow_nan=False)
         return (event.event_id, recording_id, event.kind, event.wheel, wheel_id, event.start_ns, event.end_ns,
                 None if resonant is None else int(bool(resonant)),
-                None if damage is None or event.is_open else float(damage), payload)
+                None if damage is None or event.is_open else float(damage), payload, tracks)
 
     def finish_recording(self, recording_id: str, partial: bool, detail: str | None = None,
                          sink_errors: Sequence[SinkFailure] = (), interrupted: bool = False) -> None:
@@ -725,6 +988,7 @@ class EventStore:
         with self._transaction():
             self._db.execute("UPDATE recordings SET recording_id = ? WHERE recording_id = ?", (new, old))
             self._db.execute("UPDATE events SET recording_id = ? WHERE recording_id = ?", (new, old))
+            self._db.execute("UPDATE life_summaries SET recording_id = ? WHERE recording_id = ?", (new, old))
             self._db.execute("UPDATE recordings SET duplicate_of = ? WHERE duplicate_of = ?", (new, old))
             if self._has_table("recording_stats"):
                 self._db.execute("UPDATE recording_stats SET recording_id = ? WHERE recording_id = ?", (new, old))
@@ -816,6 +1080,7 @@ class EventStore:
             data_seconds = None
         with self._transaction():
             self._db.execute(_STATS_SCHEMA)
+            self._db.execute(_STATS_INDEX)
             if "distance_km" not in {row[1] for row in self._db.execute("PRAGMA table_info(recording_stats)")}:
                 self._db.execute(_STATS_DISTANCE_COLUMN)
             self._db.execute("DELETE FROM recording_stats WHERE recording_id = ?", (recording_id,))
@@ -885,7 +1150,7 @@ class EventStore:
         where, args = ("WHERE r.recording_id = ? ", (recording_id,)) if recording_id is not None else ("", ())
         rows = self._db.execute(
             "SELECT r.recording_id, r.path, r.status, r.detail, r.started_utc, r.finished_utc, "
-            "(SELECT COUNT(*) FROM events e WHERE e.recording_id = r.recording_id), r.vehicle, r.sink_errors, "
+            "r.event_count, r.vehicle, r.sink_errors, "
             "r.duplicate_of, r.start_ns, r.end_ns, r.content_id "
             f"FROM recordings r {where}ORDER BY r.started_utc", args).fetchall()
         out = []
@@ -913,19 +1178,37 @@ class EventStore:
 
     def events(self, wheel_id: str | None = None, since_ns: int | None = None, kind: str | None = None,
                recording_id: str | None = None, include_duplicates: bool = False,
-               tracks: bool = True) -> list[dict[str, Any]]:
+               tracks: bool = True, last: int | None = None,
+               data_keys: Sequence[str] | None = None, track_arrays: bool = False) -> list[dict[str, Any]]:
         """Stored events (as dictionaries), oldest first, with their recording's status.
 
         Events of duplicate recordings (the same drive as another stored one, ``RecordingRow.duplicate_of``)
         are left out unless ``include_duplicates``; with it, every event also has ``duplicate_of`` (None, or
         the recording counted instead of its own). A wheel's life is computed from the default.
-        ``tracks=False`` leaves a squeal's time series out (``_TRACK_KEYS``: ≈ 90 % of a payload, removed by
-        SQLite before Python parses the rest): for tables and reports over many events.
+        ``tracks=False`` leaves a squeal's time series out (``_TRACK_KEYS``, ≈ 80 % of a squeal's record, in
+        the table ``event_tracks``, not read then): for tables and reports over many events. ``last``: only
+        the latest ``last`` events of the selection (still oldest first): a table that stays short.
+        ``data_keys``: only these keys of each event's ``data`` (absent or null ones left out; SQLite takes
+        them out of the payload, Python parses only them), and of the rest of the record only ``event_id``,
+        ``kind``, ``wheel``, ``start_ns`` and ``end_ns``: for a reader of a few fields of many events (``advise``).
+        ``track_arrays``: each time series as a float64 array of shape (n, 2) (read in place from its packed
+        form) instead of a list of [t, value] lists, for numeric readers; a series stored as JSON text is
+        converted (``numpy.asarray``: a null becomes NaN), one that is not (n, 2) is left a list.
         """
-        payload = "e.payload" if tracks or not self._json_functions() else _PAYLOAD_WITHOUT_TRACKS
-        query = (f"SELECT {payload}, e.recording_id, r.status, e.wheel_id, r.duplicate_of, e.event_id, e.kind, "
-                 "e.wheel, e.start_ns, e.end_ns, e.damage, e.resonant FROM events e "
-                 "JOIN recordings r USING (recording_id) WHERE 1 = 1")
+        keys = list(data_keys) if data_keys is not None else None
+        track_keys = [k for k in _TRACK_KEYS if keys is None or k in keys]
+        tracks = tracks and bool(track_keys)
+        payload = "e.payload"
+        if keys and self._json_functions():  # one parse in SQLite: a JSON array of the values (two paths at least)
+            paths = ", ".join(f"'$.data.{key}'" for key in (keys * 2 if len(keys) == 1 else keys) if _plain_key(key))
+            if len(paths.split(", ")) >= 2 and all(_plain_key(k) for k in keys):
+                payload = ("CASE WHEN json_valid(e.payload) THEN json_array(NULL, json_extract(e.payload, "
+                           f"{paths})) ELSE e.payload END")
+        track_column = "t.tracks" if tracks else "NULL"
+        join = " LEFT JOIN event_tracks t ON t.event_id = e.event_id" if tracks else ""
+        query = (f"SELECT {payload}, {track_column}, e.recording_id, r.status, e.wheel_id, r.duplicate_of, "
+                 "e.event_id, e.kind, e.wheel, e.start_ns, e.end_ns, e.damage, e.resonant FROM events e "
+                 f"JOIN recordings r ON r.recording_id = e.recording_id{join} WHERE 1 = 1")
         if not include_duplicates:
             query += " AND r.duplicate_of IS NULL"
         args: list[Any] = []
@@ -934,10 +1217,38 @@ class EventStore:
             if value is not None:
                 query += f" AND {clause}"
                 args.append(value)
+        if last is not None:
+            query += " ORDER BY e.start_ns DESC, e.event_id DESC LIMIT ?"
+            args.append(max(int(last), 0))
+        else:
+            query += " ORDER BY e.start_ns, e.event_id"
+        rows = self._db.execute(query, args).fetchall()
+        if last is not None:
+            rows.reverse()
         out = []
-        for payload, rid, status, wid, duplicate_of, *columns in self._db.execute(
-                query + " ORDER BY e.start_ns, e.event_id", args):
-            event = self._event_of(payload, columns)
+        for payload, track_json, rid, status, wid, duplicate_of, *columns in rows:
+            values = _extracted(payload) if keys is not None else None
+            if values is not None:
+                event_id, kind_, wheel, start_ns, end_ns = columns[:5]
+                event = {"event_id": event_id, "kind": kind_, "wheel": wheel, "start_ns": start_ns,
+                         "end_ns": end_ns, "data": {k: v for k, v in zip(keys, values, strict=False)
+                                                    if v is not None}}
+            else:
+                event = self._event_of(payload, columns)
+                if keys is not None and isinstance(event.get("data"), dict):
+                    event["data"] = {k: event["data"][k] for k in keys if event["data"].get(k) is not None}
+                    event = {k: event[k] for k in ("event_id", "kind", "wheel", "start_ns", "end_ns", "data",
+                                                   "payload_damaged") if k in event}
+            data = event.get("data")
+            if isinstance(data, dict):
+                if not tracks:
+                    for key in _TRACK_KEYS:
+                        data.pop(key, None)
+                elif track_json is not None:
+                    stored = self._tracks_of(columns[0], track_json, track_arrays)
+                    for key in track_keys:
+                        if stored.get(key) is not None:
+                            data[key] = stored[key]
             if rid in self._dead_runs:
                 status = "interrupted"
             event.update(recording_id=rid, recording_status=status, wheel_id=wid)
@@ -945,6 +1256,22 @@ class EventStore:
                 event["duplicate_of"] = duplicate_of
             out.append(event)
         return out
+
+    def _tracks_of(self, event_id: str, stored: bytes | str, arrays: bool = False) -> dict[str, Any]:
+        """A stored ``event_tracks.tracks`` (packed, or JSON text) as {key: series}; empty (a warning) if damaged."""
+        tracks = _unpack_tracks(stored, arrays) if isinstance(stored, bytes) else _json_or_none(stored, dict)
+        if tracks is None:
+            log.warning("%s: event %s: its stored time series are damaged: left out", self.path, event_id)
+            return {}
+        if arrays and not isinstance(stored, bytes):
+            for key, series in tracks.items():
+                try:
+                    points = np.asarray(series, dtype=float)
+                except (TypeError, ValueError):
+                    continue
+                if points.ndim == 2 and points.shape[1] == 2:
+                    tracks[key] = points
+        return tracks
 
     def _json_functions(self) -> bool:
         """Whether this SQLite has its JSON functions (built in since 3.38; optional before)."""
@@ -1001,21 +1328,24 @@ class EventStore:
         The shape of :meth:`events` (``kind``, ``wheel_id``, ``event_id``, ``recording_id``, ``start_ns``,
         ``end_ns``, ``data``), but ``data`` holds only ``damage`` (the column), and ``damage_by_sn_curve``
         for a known damage or ``damage_unknown_reason`` and ``twin_notes`` for an unknown one, taken out of
-        the payload by SQLite (``json_extract``), read from the index ``events_risk`` that holds them, instead
-        of parsing every payload in Python: the risk is recomputed at each closed squeal, over every stored
-        event of the wheel. Duplicate recordings are left out, as in :meth:`events`. Open events (``end_ns``
-        None) are included: the risk lists them.
+        the payload by SQLite (``json_extract``). Duplicate recordings are left out, as in :meth:`events`.
+        Open events (``end_ns`` None) are included: the risk lists them. The risk itself reads the summaries
+        (:meth:`wheel_life`), which the store builds from these rows, one recording at a time.
         """
-        by_curve, reason, notes = _RISK_FIELDS  # the expressions of the index ``events_risk``: read from it
+        return self._risk_rows(f"wheel_id = ? AND {_COUNTED}", (wheel_id,), wheel_id)
+
+    def _risk_rows(self, where: str, args: Sequence[Any], wheel_id: str) -> list[dict[str, Any]]:
+        """The squeal events matching ``where`` as :meth:`risk_events` gives them."""
+        by_curve, reason, notes = _RISK_FIELDS
         query = (
             f"SELECT event_id, recording_id, start_ns, end_ns, damage, {by_curve}, {reason}, {notes} FROM events "
-            f"WHERE wheel_id = ? AND kind = 'squeal' AND {_COUNTED} ORDER BY start_ns, event_id")
+            f"WHERE {where} AND kind = 'squeal' ORDER BY start_ns, event_id")
         try:
-            rows = self._db.execute(query, (wheel_id,)).fetchall()
+            rows = self._db.execute(query, args).fetchall()
         except sqlite3.OperationalError as exc:  # an SQLite without its JSON functions: parse the payloads
             if "json_extract" not in str(exc) and "json_valid" not in str(exc):
                 raise
-            return self.events(wheel_id=wheel_id, kind="squeal")
+            return self._risk_rows_parsed(where, args, wheel_id)
         out = []
         for event_id, rid, start_ns, end_ns, damage, curves_json, why, notes_json in rows:
             if damage is not None and not _is_number(damage):  # a damaged store: unknown, never a number
@@ -1033,6 +1363,41 @@ class EventStore:
                         "start_ns": start_ns, "end_ns": end_ns, "data": data})
         return out
 
+    def _risk_rows_parsed(self, where: str, args: Sequence[Any], wheel_id: str) -> list[dict[str, Any]]:
+        """:meth:`_risk_rows` where SQLite has no JSON functions: the payloads parsed in Python."""
+        out = []
+        for payload, *columns in self._db.execute(
+                "SELECT payload, event_id, kind, wheel, start_ns, end_ns, damage, resonant, recording_id FROM events "
+                f"WHERE {where} AND kind = 'squeal' ORDER BY start_ns, event_id", args):
+            event = self._event_of(payload, columns[:7])
+            event.update(recording_id=columns[7], wheel_id=wheel_id, end_ns=columns[4], start_ns=columns[3])
+            event["data"]["damage"] = columns[5] if _is_number(columns[5]) else None
+            out.append(event)
+        return out
+
+    def wheel_life(self, wheel_id: str, excluding_recording: str | None = None) -> LifeSummary:
+        """The summary of a wheel's counted squeal events (its risk's input), merged from one stored row per
+        recording (``life_summaries``, rewritten with the recording's events); optionally but one recording's.
+
+        Duplicate recordings are left out, as in :meth:`events`. Exact: the same sums as over the events.
+        """
+        life = LifeSummary()
+        for rid, text in self._db.execute(
+                f"SELECT recording_id, life FROM life_summaries WHERE wheel_id = ? AND recording_id IS NOT ? AND "
+                f"{_COUNTED} ORDER BY recording_id", (wheel_id, excluding_recording)).fetchall():
+            life.merge(self._life_of(rid, wheel_id, text))
+        return life
+
+    def _life_of(self, recording_id: str, wheel_id: str, text: str) -> LifeSummary:
+        """A stored summary; rebuilt from the recording's events (with a warning) if it is damaged."""
+        try:
+            return LifeSummary.from_json(json.loads(text), recording_id)
+        except (TypeError, ValueError, KeyError, AttributeError) as exc:
+            log.warning("%s: the life summary of recording %s, wheel %s is damaged (%s): rebuilt from its events",
+                        self.path, recording_id, wheel_id, exc)
+            return summarise(self._risk_rows("recording_id = ? AND wheel_id = ?", (recording_id, wheel_id),
+                                             wheel_id))
+
     def event_recordings(self, event_ids: list[str]) -> dict[str, str]:
         """Event id → recording id of the stored events among ``event_ids`` (to spot id collisions)."""
         out: dict[str, str] = {}
@@ -1045,13 +1410,12 @@ class EventStore:
     def wheel_damage(self, wheel_id: str, excluding_recording: str | None = None) -> float:
         """Cumulative Miner damage of a wheel over every stored closed event (optionally but one recording's).
 
-        Duplicate recordings (the same drive stored twice) are left out: each drive counts once.
+        Duplicate recordings (the same drive stored twice) are left out: each drive counts once. From the
+        wheel's summaries (one row per recording).
         """
-        value = self._db.execute(
-            f"SELECT COALESCE(SUM(CASE WHEN {_NUMERIC_DAMAGE} THEN damage END), 0) FROM events WHERE wheel_id = ? "
-            f"AND recording_id IS NOT ? AND {_COUNTED}",
-            (wheel_id, excluding_recording)).fetchone()[0]
-        return float(value)
+        return math.fsum(float(d) for (d,) in self._db.execute(
+            f"SELECT damage FROM life_summaries WHERE wheel_id = ? AND recording_id IS NOT ? AND {_COUNTED}",
+            (wheel_id, excluding_recording)))
 
     def wheel_unknown_damage_events(self, wheel_id: str, excluding_recording: str | None = None) -> int:
         """Stored closed squeal events of a wheel whose damage is unknown (NULL), optionally but one recording's.
@@ -1059,16 +1423,14 @@ class EventStore:
         Duplicate recordings are left out, as in :meth:`wheel_damage`.
         """
         return int(self._db.execute(
-            "SELECT COUNT(*) FROM events WHERE wheel_id = ? AND recording_id IS NOT ? AND kind = 'squeal' "
-            f"AND end_ns IS NOT NULL AND (damage IS NULL OR NOT {_NUMERIC_DAMAGE}) AND {_COUNTED}",
-            (wheel_id, excluding_recording)).fetchone()[0])
+            "SELECT COALESCE(SUM(unknown_damage_events), 0) FROM life_summaries WHERE wheel_id = ? AND "
+            f"recording_id IS NOT ? AND {_COUNTED}", (wheel_id, excluding_recording)).fetchone()[0])
 
     def wheels(self) -> list[tuple[str, float, int]]:
         """(wheel id, cumulative damage, number of squeal events) of every wheel; duplicate recordings left out."""
         return [(w, float(d), int(n)) for w, d, n in self._db.execute(
-            f"SELECT wheel_id, COALESCE(SUM(CASE WHEN {_NUMERIC_DAMAGE} THEN damage END), 0), SUM(kind = 'squeal') "
-            "FROM events "
-            f"WHERE wheel_id IS NOT NULL AND {_COUNTED} GROUP BY wheel_id ORDER BY wheel_id")]
+            "SELECT wheel_id, COALESCE(SUM(damage), 0), SUM(squeal_events) FROM life_summaries "
+            f"WHERE {_COUNTED} GROUP BY wheel_id ORDER BY wheel_id")]
 
     def close(self) -> None:
         self._db.close()
