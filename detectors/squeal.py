@@ -54,6 +54,8 @@ log = logging.getLogger(__name__)
 
 #: The longest analysis window (samples) the detector will allocate: 4 Mi samples (32 MiB).
 MAX_FFT_LENGTH = 1 << 22
+#: Reductions without ndarray.max's Python wrapper (a block's check costs two of them).
+_MAXIMUM, _MINIMUM = np.maximum.reduce, np.minimum.reduce
 #: No masked runs of bad samples in a block.
 _NO_RUNS = np.empty((0, 2), dtype=np.int64)
 
@@ -307,7 +309,8 @@ class SquealDetector:
             self._clipped.append((offset, offset + item.n_samples))
         samples = np.asarray(item.samples, dtype=float)
         # NaN, infinite or absurd samples fail one of these comparisons (NaN propagates through max and min)
-        if samples.size and not (samples.max() <= MAX_SAMPLE_MAGNITUDE and samples.min() >= -MAX_SAMPLE_MAGNITUDE):
+        if samples.size and not (_MAXIMUM(samples) <= MAX_SAMPLE_MAGNITUDE
+                                 and _MINIMUM(samples) >= -MAX_SAMPLE_MAGNITUDE):
             bad = ~np.isfinite(samples) | (np.abs(samples) > MAX_SAMPLE_MAGNITUDE)
             self.nan_samples += int(bad.sum())
             return events + self._feed_with_nans(item, samples, bad)
@@ -424,6 +427,7 @@ class SquealDetector:
         self._spectra = np.empty((0, self._pad_hi - self._pad_lo))
         self._tail_rows = 0
         self._windowed = np.empty((0, n))
+        self._candidate = np.zeros((0, self._pad_hi - self._pad_lo), dtype=bool)
         self._weak_local_factor = (self._weak_off_factor / 3.0) / (1.0 + self._weak_off_factor / (2 * self._w + 1))
         self._weak_hold_frames = max(2 * WEAK_FRAME_STEP, math.ceil(WEAK_HOLD_S * rate / self._hop))
 
@@ -625,7 +629,10 @@ class SquealDetector:
         below: dict[int, list[tuple]] = {}
         weak: dict[int, list[tuple]] = {}
         weak_below: dict[int, list[tuple]] = {}
-        for r, in_band, f, level, prominence, peak in zip(*found, strict=True):
+        width, band_lo = spectra.shape[1], self._lo - self._pad_lo
+        for at, f, level, prominence, peak in zip(*found, strict=True):
+            r, column = divmod(at, width)
+            in_band = column >= band_lo
             if r < frames:
                 (by_frame if in_band else below).setdefault(r, []).append((f, level, prominence, peak))
             elif in_band:
@@ -707,7 +714,8 @@ class SquealDetector:
         return False
 
     def _search(self, spectra: np.ndarray, frames: int) -> tuple[list, ...] | None:
-        """(rows, in band, frequencies, levels dB, prominences dB, peak powers) of the tonal peaks of a batch.
+        """(flat indices into ``spectra``, frequencies, levels dB, prominences dB, peak powers) of the tonal peaks
+        of a batch.
 
         One search over ``spectra``: its first ``frames`` rows are single frames (the band, and below it the
         fundamentals of harmonic families), the others averaged spectra (weak tones: in the band, bins well
@@ -731,23 +739,29 @@ class SquealDetector:
             above = spectra[frames:, band_lo:hi] >= self._weak_local_factor * local
             if not above.any():
                 spectra = spectra[:frames]
+        if self._candidate.shape[0] < spectra.shape[0]:
+            self._candidate = np.zeros((spectra.shape[0], width), dtype=bool)  # False outside [lo, hi) for good
+        flags = self._candidate[:spectra.shape[0]]
+        candidate = flags[:, lo:hi]
         middle = spectra[:, lo:hi]
-        candidate = middle >= self._level_floor  # most bins of most frames fail this
+        np.greater_equal(middle, self._level_floor, out=candidate)  # most bins of most frames fail this
         candidate &= middle > spectra[:, lo - 1:hi - 1]
         candidate &= middle >= spectra[:, lo + 1:hi + 1]
         if spectra.shape[0] > frames:
             candidate[frames:, band_lo - lo:] &= above
-        at = np.flatnonzero(candidate)
+        at = np.flatnonzero(flags)  # flat indices into the spectra
         if not at.size:
             return None
-        at += (at // (hi - lo)) * (width - (hi - lo)) + lo  # flat indices into the spectra
         # the neighbourhood of every candidate in one gather (rows of a strided view: windows of 2w + 1 bins):
         # background, guard, peak and lobe from it (the searched bins keep w + 1 bins from either end of a
         # row, so it never reaches into another row)
         itemsize = spectra.itemsize
         windows = np.ndarray((spectra.size - 2 * w, 2 * w + 1), spectra.dtype, spectra, 0, (itemsize, itemsize))
         around = windows[at - w]
-        background = around.sum(axis=1)
+        # per candidate: background, three-bin peak, five-bin lobe (one array: the survivors in one selection)
+        values = np.empty((at.size, 3))
+        background, peak3, lobe = values[:, 0], values[:, 1], values[:, 2]
+        around.sum(axis=1, out=background)
         background -= around[:, w - g:w + g + 1].sum(axis=1)
         background *= 1.0 / (2 * (w - g))
         threshold = background * self._prominence_off_factor
@@ -760,32 +774,33 @@ class SquealDetector:
             right /= w - g
             np.copyto(background[single:], np.maximum(left, right), where=at[single:] % width >= band_lo)
             np.multiply(background[single:], self._weak_off_factor, out=threshold[single:])
-        peak3 = around[:, w - 1:w + 2].sum(axis=1)
-        lobe = around[:, w - 2:w + 3].sum(axis=1)
+        around[:, w - 1:w + 2].sum(axis=1, out=peak3)
+        around[:, w - 2:w + 3].sum(axis=1, out=lobe)
         # thresholds on linear powers first; logarithms only for the peaks that pass
         keep = peak3 >= threshold
         keep &= lobe >= self._level_lobe_power
         keep = np.flatnonzero(keep)
         if not keep.size:
             return None
-        at, peak3, background, lobe = at[keep], peak3[keep], background[keep], lobe[keep]
-        rows, bins = np.divmod(at, width)
+        at, values, near = at[keep], values[keep], around[keep, w - 1:w + 2]
+        background, peak3, lobe = values[:, 0], values[:, 1], values[:, 2]
+        out = np.empty((4, keep.size))  # frequencies, levels dB, prominences dB, peak powers
         with np.errstate(divide="ignore", invalid="ignore"):
-            logs = np.log(around[keep, w - 1:w + 2])
+            logs = np.log(near)
             l_m, l_0, l_p = logs[:, 0], logs[:, 1], logs[:, 2]
             denominator = l_m - 2 * l_0 + l_p
             curved = denominator < 0
             delta = np.where(curved, 0.5 * (l_m - l_p) / np.where(curved, denominator, -1.0), 0.0)
             background *= 3
-            prominence_db = np.log10(np.divide(peak3, background, out=peak3))
-            prominence_db *= 10
+            np.log10(np.divide(peak3, background, out=peak3), out=out[2])
             lobe *= self._scale / 2.0
-            level_db = np.log10(lobe, out=lobe)
-            level_db *= 10
-        frequency = bins + self._pad_lo + delta
-        frequency *= self._df
-        return (rows.tolist(), (bins >= band_lo).tolist(), frequency.tolist(), level_db.tolist(),
-                prominence_db.tolist(), around[keep, w].tolist())
+            np.log10(lobe, out=out[1])
+        out[1:3] *= 10
+        np.add(at % width + self._pad_lo, delta, out=out[0])
+        out[0] *= self._df
+        out[3] = near[:, 1]
+        frequency, level_db, prominence_db, peak = out.tolist()
+        return at.tolist(), frequency, level_db, prominence_db, peak
 
     def _drop_harmonics(self, peaks: list[tuple[float, float, float, float]]) -> list:
         """Keep the strongest in-band peaks that are not harmonics (aliased too) of a stronger kept peak
