@@ -71,6 +71,7 @@ def test_damage_and_risk_are_reported_as_predicted_with_their_uncertainty(calibr
     risk = risk_from_life("front", stored, [])
     assert risk.cumulative_damage == pytest.approx(sum(e["damage"] for e in events))
     assert risk.level != "unknown"
+    assert risk.rule.startswith(f"{risk.level.upper()} (predicted: calibrated virtual sensor): ")
 
 
 def test_the_calibration_file_holds_the_transfer_with_its_uncertainty(calibrated):

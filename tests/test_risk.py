@@ -327,3 +327,58 @@ def test_recording_stats_of_an_older_store_gain_distance_km(tmp_path: Path) -> N
         store.write_recording_stats("r1", {"front": ("w", 4)}, 61.0, 0, distance_km={"front": 0.5})
         assert store.recording_stats()[0]["distance_km"] == 0.5
         assert store.recording_stats()[0]["brake_applications"] == 4
+
+
+# -- what the risk rests on (docs/sensors.md) ---------------------------------------------------------------------
+def _sourced(index: int, damage: float | None, source: str) -> dict[str, Any]:
+    event = squeal(index, damage)
+    event["data"]["twist_source"] = source
+    return event
+
+
+def test_risk_from_predicted_twist_says_so_in_its_rule_life_and_json() -> None:
+    calibrated = [_sourced(i, 0.05, "calibrated virtual sensor") for i in range(3)]
+    risk = risk_from_life("w", calibrated, STATS)
+    level = risk.level.upper()
+    assert risk.level == "high" and risk.rule.startswith(f"{level} (predicted: calibrated virtual sensor): ")
+    assert risk.life_text().endswith(" (predicted: calibrated virtual sensor)")
+    assert f"risk {level} (predicted: calibrated virtual sensor)" in risk.one_line()
+    state = risk.to_json()  # the Zenoh state's and every --json output's risk object
+    assert state["basis"] == "predicted: calibrated virtual sensor"
+    assert state["twist_sources"] == {"calibrated virtual sensor": 3}
+    mixed = risk_from_life("w", [*calibrated[:1], _sourced(1, 1e-6, "hub accelerometer"),
+                                 _sourced(2, 1e-6, "twin only (uncalibrated)")], STATS)
+    assert mixed.basis == ("partly predicted: 1 of 3 events by the calibrated virtual sensor, 1 of 3 events by the "
+                           "twin only (uncalibrated)")
+    assert mixed.rule.startswith(f"{mixed.level.upper()} ({mixed.basis}): ")
+    measured = risk_from_life("w", [_sourced(0, 1e-6, "hub accelerometer")], STATS)
+    assert measured.basis is None and "(" not in measured.rule.split(":")[0]
+    assert not measured.life_text().endswith(")")
+    # unknown stays unknown, with what its known part rests on
+    unknown = risk_from_life("w", [_sourced(0, 1e-6, "twin only (uncalibrated)"), squeal(1, None)], STATS)
+    assert unknown.level == "unknown" and unknown.rule.startswith("UNKNOWN (predicted: twin only (uncalibrated)): ")
+
+
+def test_the_stored_life_keeps_the_twist_sources_and_wheel_show_says_so(tmp_path: Path,
+                                                                          capsys: pytest.CaptureFixture[str]) -> None:
+    from squealguard.detectors.events import Event
+    from squealguard.service.risk import wheel_risk
+    from squealguard.service.store import EventStore
+
+    path = tmp_path / "fleet.db"
+    with EventStore(path) as store:
+        store.begin_recording("r1", "fleet.mcap", "bike-7")
+        for i, source in enumerate(["calibrated virtual sensor", "calibrated virtual sensor", "hub accelerometer"]):
+            data = {"index": i, "frequency_hz": 1700.0, "damage": 0.03, "damage_by_sn_curve": {"nominal": 0.03},
+                    "twist_source": source, "twist_measured_rad": 1e-3 if source == "hub accelerometer" else None}
+            store.write_event("r1", Event("squeal", "front", T0 + i * 10 * NS, T0 + (i * 10 + 2) * NS, "c", data),
+                              "bike-7/front")
+        store.finish_recording("r1", partial=False)
+        risk = wheel_risk(store, "bike-7/front")
+    assert risk.twist_sources == (("calibrated virtual sensor", 2), ("hub accelerometer", 1))
+    label = "(partly predicted: 2 of 3 events by the calibrated virtual sensor)"
+    assert risk.rule.startswith(f"{risk.level.upper()} {label}: ")
+    assert main(["wheel", "show", "bike-7/front", "--store", str(path)]) == 0
+    shown = capsys.readouterr().out
+    assert f"risk {risk.level.upper()} {label}" in shown
+    assert "(partly predicted: 2 of 3 events by the calibrated virtual sensor)\n" in shown  # the life line too

@@ -20,11 +20,18 @@ from typing import Any
 
 from squealguard.detectors.events import DAMAGE, DAMAGE_UNKNOWN_REASON
 from squealguard.ingest.blocks import NS_PER_S
+from squealguard.service.virtual_sensor import TWIST_SOURCE_MEASURED
 
 #: Event data key: the event's damage under each S–N alternative, {name: damage} (twin stage).
 DAMAGE_BY_SN_CURVE = "damage_by_sn_curve"
 #: Version of :meth:`LifeSummary.to_json` (``life_summaries.life``); another one is rebuilt from the events.
-LIFE_SUMMARY_VERSION = 1
+#: 2: ``twist_sources`` (what the known damages rest on: hub accelerometer or a prediction).
+LIFE_SUMMARY_VERSION = 2
+#: Event data key: where the event's twist came from (``service.virtual_sensor``: ``hub accelerometer``,
+#: ``calibrated virtual sensor``, ``twin only (uncalibrated)``).
+TWIST_SOURCE = "twist_source"
+#: :func:`twist_source_of` an event stored before ``twist_source`` without a measured twist.
+TWIST_SOURCE_UNRECORDED = "not recorded"
 
 
 def add_exact(partials: list[float], value: float) -> None:
@@ -66,6 +73,19 @@ def unknown_reason(data: Mapping[str, Any]) -> str:
     return "damage not computed"
 
 
+def twist_source_of(data: Mapping[str, Any]) -> str:
+    """Where a squeal's twist (so its damage) came from: its ``twist_source``; of an event stored before that key,
+    the hub accelerometer when it has a measured twist, else ``not recorded`` (not said to be predicted)."""
+    source = data.get(TWIST_SOURCE)
+    if isinstance(source, str) and source:
+        return source
+    return TWIST_SOURCE_MEASURED if data.get("twist_measured_rad") is not None else TWIST_SOURCE_UNRECORDED
+
+
+class StaleSummaryError(ValueError):
+    """A stored summary of another :data:`LIFE_SUMMARY_VERSION` (rebuilt from the events)."""
+
+
 @dataclass
 class LifeSummary:
     """The counted squeal events of a wheel (of one recording, or merged over several), as the risk needs them.
@@ -86,6 +106,8 @@ class LifeSummary:
         Per S–N curve name: known events with a damage under it, and the exact sum of those damages.
     unknown
         Per reason of an unknown damage: [count, start_ns, event_id] of its first event (for the order).
+    twist_sources
+        Known events by where their twist came from (:func:`twist_source_of`): what the damage rests on.
     recordings
         Recordings with closed squeal events.
     """
@@ -100,6 +122,7 @@ class LifeSummary:
     curve_partials: dict[str, list[float]] = field(default_factory=dict)
     unknown: dict[str, list[Any]] = field(default_factory=dict)
     recordings: set[str] = field(default_factory=set)
+    twist_sources: dict[str, int] = field(default_factory=dict)
 
     @property
     def damage_known(self) -> float:
@@ -136,6 +159,8 @@ class LifeSummary:
                     first[1:] = key
             return
         self.known_events += 1
+        source = twist_source_of(data)
+        self.twist_sources[source] = self.twist_sources.get(source, 0) + 1
         add_exact(self.damage_partials, float(damage))
         curves = data.get(DAMAGE_BY_SN_CURVE)
         if not isinstance(curves, Mapping):
@@ -170,22 +195,27 @@ class LifeSummary:
                 if key < first[1:]:
                     first[1:] = key
         self.recordings |= other.recordings
+        for source, count in other.twist_sources.items():
+            self.twist_sources[source] = self.twist_sources.get(source, 0) + count
 
     def to_json(self) -> dict[str, Any]:
         """As stored (``life_summaries.life``, JSON); the recordings are the row's own, not stored."""
         return {"v": LIFE_SUMMARY_VERSION, "closed": self.closed_events, "open": self.open_events,
                 "known": self.known_events, "damage": self.damage_partials, "squeal_s": self.squeal_s_partials,
                 "without_curves": self.without_curves, "curve_events": self.curve_events,
-                "curves": self.curve_partials, "unknown": self.unknown}
+                "curves": self.curve_partials, "unknown": self.unknown, "twist_sources": self.twist_sources}
 
     @classmethod
     def from_json(cls, value: Mapping[str, Any], recording_id: str) -> LifeSummary:
-        """A stored summary (:meth:`to_json`) of ``recording_id``."""
+        """A stored summary (:meth:`to_json`) of ``recording_id``; another version is a StaleSummaryError."""
+        if value.get("v") != LIFE_SUMMARY_VERSION:
+            raise StaleSummaryError(f"life summary version {value.get('v')!r}, not {LIFE_SUMMARY_VERSION}")
         summary = cls(int(value["closed"]), int(value["open"]), int(value["known"]),
                       [float(v) for v in value["damage"]], [float(v) for v in value["squeal_s"]],
                       int(value["without_curves"]), {str(k): int(n) for k, n in value["curve_events"].items()},
                       {str(k): [float(v) for v in p] for k, p in value["curves"].items()},
-                      {str(k): list(v) for k, v in value["unknown"].items()})
+                      {str(k): list(v) for k, v in value["unknown"].items()},
+                      twist_sources={str(k): int(n) for k, n in value["twist_sources"].items()})
         if summary.closed_events:
             summary.recordings.add(recording_id)
         return summary

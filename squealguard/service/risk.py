@@ -12,7 +12,10 @@ made here by :func:`wheel_risk` from what the store holds for the wheel id:
   never ``low`` when a curve of the library reaches ``high`` or ``critical`` (then ``elevated``, said why);
 - damage rates per hour of squeal, per km (``recording_stats.distance_km``) and per brake application,
   the remaining life at those rates until Miner's sum reaches 1, and the level with the rule that gave
-  it (the rule itself is pure: ``squealguard.twin.fatigue.risk_rule``).
+  it (the rule itself is pure: ``squealguard.twin.fatigue.risk_rule``);
+- what the damage rests on: when some counted damage comes from a predicted twist (the calibrated virtual
+  sensor or the twin alone, no hub accelerometer) the rule says so after its level (``ELEVATED (predicted:
+  calibrated virtual sensor): …``) and so does the life (``basis``, ``twist_sources``; docs/sensors.md).
 """
 
 from __future__ import annotations
@@ -24,7 +27,8 @@ from dataclasses import dataclass
 from typing import Any
 
 from squealguard.service.life_summary import DAMAGE_BY_SN_CURVE as DAMAGE_BY_SN_CURVE  # the key, re-exported
-from squealguard.service.life_summary import LifeSummary, summarise
+from squealguard.service.life_summary import TWIST_SOURCE_UNRECORDED, LifeSummary, summarise
+from squealguard.service.virtual_sensor import TWIST_SOURCE_MEASURED
 from squealguard.twin.fatigue import RISK_THRESHOLDS, RISK_UNKNOWN, remaining_life, risk_rule
 from squealguard.twin.sn_library import SN_CURVE_NAMES
 
@@ -60,6 +64,9 @@ class WheelRisk:
         False when the store holds neither events nor data seconds of the wheel (then everything is unknown).
     notes
         What else a reader should know (events without S–N alternatives, open events).
+    twist_sources
+        (source, count) of the counted events with a known damage, by where their twist came from (``hub
+        accelerometer``, ``calibrated virtual sensor``, ``twin only (uncalibrated)``): what the damage rests on.
     """
 
     wheel_id: str
@@ -78,6 +85,7 @@ class WheelRisk:
     recordings: int
     has_data: bool = True
     notes: tuple[str, ...] = ()
+    twist_sources: tuple[tuple[str, int], ...] = ()
 
     # -- derived values ----------------------------------------------------------------------------------------
     @property
@@ -144,6 +152,13 @@ class WheelRisk:
             return "no damage rate: no squeal stored"
         return "no damage rate: the squeal did no damage"
 
+    @property
+    def basis(self) -> str | None:
+        """What the known damage rests on when it is not all measured: ``predicted: calibrated virtual sensor``,
+        ``partly predicted: 2 of 5 events by the twin only (uncalibrated)``; None when every counted damage
+        comes from the hub accelerometer (or none is known)."""
+        return twist_basis(self.twist_sources)
+
     # -- output ------------------------------------------------------------------------------------------------
     def to_json(self) -> dict[str, Any]:
         """The ``risk`` object every output carries (docs/risk.md); JSON-ready, no NaN."""
@@ -171,6 +186,7 @@ class WheelRisk:
             "thresholds": [{"level": level, "cumulative_damage_at_least": d, "remaining_life_squeal_h_below": h}
                            for level, d, h in RISK_THRESHOLDS],
             "notes": list(self.notes),
+            "twist_sources": dict(self.twist_sources), "basis": self.basis,
         }
 
     def damage_text(self) -> str:
@@ -198,7 +214,7 @@ class WheelRisk:
             parts.append(f"{number(self.remaining_life_km)} km")
         if self.remaining_life_brake_applications is not None:
             parts.append(f"{number(self.remaining_life_brake_applications)} brake applications")
-        return ", ".join(parts)
+        return ", ".join(parts) + ("" if self.basis is None else f" ({self.basis})")
 
     def rates_text(self) -> str:
         rates = [(self.damage_rate_per_squeal_h, "per hour of squeal"), (self.damage_rate_per_km, "per km"),
@@ -288,10 +304,33 @@ def risk_from_summary(wheel_id: str, life: LifeSummary, stats: Iterable[Mapping[
         levels = tuple((name, risk_rule(d, _life(d, squeal_hours), unknown_text)[0]) for name, d in by_curve)
         unknown_count = unknown_total
         level, rule = _spread_floor(level, rule, levels)
-    return WheelRisk(wheel_id, level, rule, counted, life.open_events, unknown_count,
+    sources = tuple(sorted(life.twist_sources.items(), key=lambda item: (-item[1], item[0])))
+    return WheelRisk(wheel_id, level, _with_basis(rule, sources), counted, life.open_events, unknown_count,
                      tuple(Counter(dict(unknown)).most_common()), damage_known, tuple(by_curve), levels,
                      squeal_hours, distance, applications, len(recordings_with_events | with_stats), has_data,
-                     tuple(notes))
+                     tuple(notes), sources)
+
+
+def twist_basis(sources: Iterable[tuple[str, int]]) -> str | None:
+    """:attr:`WheelRisk.basis` of (twist source, events) counts."""
+    counts = [(source, n) for source, n in sources if n]
+    predicted = [(source, n) for source, n in counts if source not in (TWIST_SOURCE_MEASURED, TWIST_SOURCE_UNRECORDED)]
+    if not predicted:
+        return None
+    if len(predicted) == len(counts) == 1:
+        return f"predicted: {predicted[0][0]}"
+    total = sum(n for _, n in counts)
+    return "partly predicted: " + ", ".join(f"{n} of {total} events by the {source}" for source, n in predicted)
+
+
+def _with_basis(rule: str, sources: tuple[tuple[str, int], ...]) -> str:
+    """The rule with what the damage rests on after its level: ``ELEVATED (predicted: calibrated virtual sensor):
+    …``, unchanged when every known damage was measured by the hub accelerometer."""
+    basis = twist_basis(sources)
+    if basis is None:
+        return rule
+    level, colon, rest = rule.partition(":")
+    return f"{level} ({basis}){colon}{rest}"
 
 
 def _spread_floor(level: str, rule: str, levels: tuple[tuple[str, str], ...]) -> tuple[str, str]:

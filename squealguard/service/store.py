@@ -67,7 +67,7 @@ from squealguard.service.identity import (
     same_samples,
 )
 from squealguard.service.identity import recording_id as _recording_id
-from squealguard.service.life_summary import LifeSummary, summarise
+from squealguard.service.life_summary import LifeSummary, StaleSummaryError, summarise
 from squealguard.sinks.guard import SinkFailure
 
 #: 2: recording ids hash content and vehicle; ``recordings`` has ``content_id``, ``start_ns``, ``end_ns``,
@@ -203,7 +203,8 @@ _COUNTED = "recording_id NOT IN (SELECT recording_id FROM recordings WHERE dupli
 #: ``json_valid`` first: a damaged payload (docs/faults.md) is NULL there, not an SQLite error that would stop
 #: every write and delete of its row and the creation of the index.
 _RISK_FIELDS = tuple(f"CASE WHEN json_valid(payload) THEN json_extract(payload, '$.data.{key}') END"
-                     for key in ("damage_by_sn_curve", "damage_unknown_reason", "twin_notes"))
+                     for key in ("damage_by_sn_curve", "damage_unknown_reason", "twin_notes", "twist_source",
+                                 "twist_measured_rad"))
 #: The payload keys that hold a squeal's time series (``[[t_s, value], …]``, ≈ 80 % of a squeal's record): stored
 #: in ``event_tracks`` (one JSON object per event), a null in their place in the payload; left out by
 #: ``events(tracks=False)``.
@@ -1326,8 +1327,9 @@ class EventStore:
         """A wheel's squeal events with only what its risk needs (``squealguard.service.risk``), oldest first.
 
         The shape of :meth:`events` (``kind``, ``wheel_id``, ``event_id``, ``recording_id``, ``start_ns``,
-        ``end_ns``, ``data``), but ``data`` holds only ``damage`` (the column), and ``damage_by_sn_curve``
-        for a known damage or ``damage_unknown_reason`` and ``twin_notes`` for an unknown one, taken out of
+        ``end_ns``, ``data``), but ``data`` holds only ``damage`` (the column), and ``damage_by_sn_curve``,
+        ``twist_source`` and ``twist_measured_rad`` for a known damage or ``damage_unknown_reason`` and
+        ``twin_notes`` for an unknown one, taken out of
         the payload by SQLite (``json_extract``). Duplicate recordings are left out, as in :meth:`events`.
         Open events (``end_ns`` None) are included: the risk lists them. The risk itself reads the summaries
         (:meth:`wheel_life`), which the store builds from these rows, one recording at a time.
@@ -1336,10 +1338,10 @@ class EventStore:
 
     def _risk_rows(self, where: str, args: Sequence[Any], wheel_id: str) -> list[dict[str, Any]]:
         """The squeal events matching ``where`` as :meth:`risk_events` gives them."""
-        by_curve, reason, notes = _RISK_FIELDS
+        by_curve, reason, notes, source, measured = _RISK_FIELDS
         query = (
-            f"SELECT event_id, recording_id, start_ns, end_ns, damage, {by_curve}, {reason}, {notes} FROM events "
-            f"WHERE {where} AND kind = 'squeal' ORDER BY start_ns, event_id")
+            f"SELECT event_id, recording_id, start_ns, end_ns, damage, {by_curve}, {reason}, {notes}, {source}, "
+            f"{measured} FROM events WHERE {where} AND kind = 'squeal' ORDER BY start_ns, event_id")
         try:
             rows = self._db.execute(query, args).fetchall()
         except sqlite3.OperationalError as exc:  # an SQLite without its JSON functions: parse the payloads
@@ -1347,14 +1349,15 @@ class EventStore:
                 raise
             return self._risk_rows_parsed(where, args, wheel_id)
         out = []
-        for event_id, rid, start_ns, end_ns, damage, curves_json, why, notes_json in rows:
+        for event_id, rid, start_ns, end_ns, damage, curves_json, why, notes_json, source, measured in rows:
             if damage is not None and not _is_number(damage):  # a damaged store: unknown, never a number
                 log.warning("%s: event %s: its stored damage %r is not a number (damaged store): unknown",
                             self.path, event_id, damage)
                 damage, why, curves_json = None, f"the stored damage {damage!r} is not a number", None
             data: dict[str, Any] = {"damage": damage}
-            if damage is not None:
-                data["damage_by_sn_curve"] = _json_or_none(curves_json, dict)
+            if damage is not None:  # with where its twist came from (what the damage rests on)
+                data.update(damage_by_sn_curve=_json_or_none(curves_json, dict), twist_source=source,
+                            twist_measured_rad=measured)
             elif end_ns is not None:
                 data["damage_unknown_reason"] = why
                 if notes_json is not None:  # a list (JSON text); a bare string of an older writer is one note
@@ -1392,6 +1395,9 @@ class EventStore:
         """A stored summary; rebuilt from the recording's events (with a warning) if it is damaged."""
         try:
             return LifeSummary.from_json(json.loads(text), recording_id)
+        except StaleSummaryError:  # written by another version of the store: rebuilt, nothing is damaged
+            return summarise(self._risk_rows("recording_id = ? AND wheel_id = ?", (recording_id, wheel_id),
+                                             wheel_id))
         except (TypeError, ValueError, KeyError, AttributeError) as exc:
             log.warning("%s: the life summary of recording %s, wheel %s is damaged (%s): rebuilt from its events",
                         self.path, recording_id, wheel_id, exc)
