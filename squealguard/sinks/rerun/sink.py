@@ -714,7 +714,7 @@ class RerunSink(Sink):
                     if spectrogram:
                         self._spectrogram_feed(w, block, end)
                 channel.processed_ns = end
-                if w.windows:  # windows every channel of the wheel is past (channels are processed at their own pace)
+                if w.windows:  # forget the windows every channel of the wheel is past (each has its own pace)
                     cfg = self.config
                     stale = min(c.processed_ns for c in w.channels) - round(
                         (2 * cfg.raw_history_s + cfg.raw_max_s) * NS_PER_S)
