@@ -21,8 +21,9 @@ from squealguard.service.wheel_config import wheel_config
 @pytest.fixture(scope="module")
 def gain():
     """The twin stage's gain (predicted twist per caliper acceleration) of the default bicycle wheel."""
+    installation = {"piston_area_m2": 3.0e-4, "k3_relative_per_kelvin": -1.96e-3}
     config = wheel_config("front", None, {"twin_preset": "bicycle", "twin": {"k3": 1.545e6},
-                                          "installation": {"piston_area_m2": 3.0e-4, "k3_relative_per_kelvin": -1.96e-3}})
+                                          "installation": installation})
     return TwinStage(config, BrakeContext("front"))._twist_per_caliper_accel
 
 

@@ -15,13 +15,15 @@ from typing import Any
 
 import pytest
 import zenoh
+from squealguard.detectors.events import Event
 from squealguard.recordings import example_file
 from squealguard.twin.fatigue import RISK_THRESHOLDS, SN_CURVE_NAMES, SNCurve, remaining_life, risk_rule
 
 import squealguard.cli.replay as replay_command
 import squealguard.service.report as report_module
 from squealguard.cli.main import main
-from squealguard.service.risk import risk_from_life
+from squealguard.service.risk import risk_from_life, wheel_risk
+from squealguard.service.store import EventStore
 from squealguard.sinks.base import RunInfo, Sink
 from squealguard.sinks.zenoh import key_chunk
 from tests.support.zenoh import free_port, loopback_config, wait_for
@@ -361,10 +363,6 @@ def test_risk_from_predicted_twist_says_so_in_its_rule_life_and_json() -> None:
 
 def test_the_stored_life_keeps_the_twist_sources_and_wheel_show_says_so(tmp_path: Path,
                                                                           capsys: pytest.CaptureFixture[str]) -> None:
-    from squealguard.detectors.events import Event
-    from squealguard.service.risk import wheel_risk
-    from squealguard.service.store import EventStore
-
     path = tmp_path / "fleet.db"
     with EventStore(path) as store:
         store.begin_recording("r1", "fleet.mcap", "bike-7")

@@ -11,7 +11,8 @@ and when the event closes:
   the band twist (``twin.twist.band_twist``) gives the damage and the track,
 - predicted twist from the caliper accelerometer through the twin's mode shape
   and hub response (the virtual sensor), evaluated along the event in 0.1 s bins
-  at the operating point of each bin (bins with a steady brake pressure only, the
+  at the operating point of each bin (the twin's gain exact at a few bins and interpolated
+  along the event's operating points between them, ``twin.operating_path``; bins with a steady brake pressure only, the
   caliper amplitude of a bin its median envelope, impact bins left out), the robust
   peak (``robust_peak``) of the plateau,
 - their ratio as the twin's health check,
