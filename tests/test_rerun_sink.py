@@ -501,30 +501,6 @@ def test_rrd_verify_passes(saved) -> None:
     assert result.returncode == 0, result.stdout + result.stderr
 
 
-def test_the_sink_spares_the_pandas_import(tmp_path: Path) -> None:
-    """pyarrow's first conversion would import pandas (0.3–0.5 s of CPU) only to ask whether the input is a
-    pandas object; the sink lets that probe find none, and pyarrow still gives pandas when asked for it."""
-    code = f"""
-import sys
-import numpy as np
-from squealguard.ingest.blocks import SampleBlock
-from squealguard.sinks.base import RunInfo
-from squealguard.sinks.rerun import RerunSink
-sink = RerunSink(("save", {str(tmp_path / "p.rrd")!r}), strict=True)
-sink.open(RunInfo(run_id="p", vehicle="v", wheels={{"front": "w"}}, source="test"))
-sink.on_block(SampleBlock("front/caliper_accel", "m/s^2", {T0}, 25600.0, np.zeros(4096), 0))
-sink.close()
-assert sink.health()["errors"] == 0 and sink.health()["envelope_rows"] == 32
-assert "pandas" not in sys.modules, "the sink imported pandas"
-import pyarrow as pa
-frame = pa.table({{"a": [1, 2]}}).to_pandas()
-assert type(frame).__name__ == "DataFrame" and list(frame["a"]) == [1, 2]
-print("ok")
-"""
-    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=ENV, timeout=120)
-    assert result.returncode == 0 and result.stdout.strip() == "ok", result.stdout + result.stderr
-
-
 def test_two_sinks_two_wheels(tmp_path: Path) -> None:
     run = synthetic_run(("front", "rear"))
     front, rear, both = tmp_path / "front.rrd", tmp_path / "rear.rrd", tmp_path / "both.rrd"

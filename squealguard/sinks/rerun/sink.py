@@ -13,7 +13,6 @@ import functools
 import logging
 import math
 import os
-import sys
 import threading
 import time
 from collections import deque
@@ -176,37 +175,6 @@ def _viridis() -> NDArray[np.uint8]:
     t = np.linspace(0.0, 1.0, 256)[:, None]
     rgb = sum(_VIRIDIS_POLY[k] * t**k for k in range(len(_VIRIDIS_POLY)))
     return np.ascontiguousarray(np.clip(np.round(rgb * 255.0), 0, 255), dtype=np.uint8)
-
-
-class _NoPandasFinder:
-    """Import finder that refuses ``pandas`` (only while :func:`spare_pandas_import` runs pyarrow's probe)."""
-
-    @staticmethod
-    def find_spec(name: str, path: Any = None, target: Any = None) -> None:
-        if name == "pandas" or name.startswith("pandas."):
-            raise ModuleNotFoundError("pandas is not imported for pyarrow's probe", name=name)
-
-
-def spare_pandas_import() -> None:
-    """Spare the process pyarrow's import of pandas (0.3–0.5 s of CPU, as much as the sink's whole work on a
-    minute of data).
-
-    pyarrow imports pandas at its first conversion of anything (Rerun converts everything through
-    ``pyarrow.array``) only to ask whether the input is a pandas object, and the sink never passes one. Here
-    that probe finds no pandas once; pyarrow still imports pandas the first time pandas is really asked of it
-    (``to_pandas``, ``from_pandas``: ``_PandasAPIShim._check_import`` retries then). What changes: until then,
-    a pandas object handed to ``pyarrow.array`` in this process is read as a plain sequence. Nothing in
-    squealguard hands pyarrow pandas objects. A process that has pandas imported already is left alone.
-    """
-    if "pandas" in sys.modules:
-        return
-    import pyarrow as pa
-
-    sys.meta_path.insert(0, _NoPandasFinder)  # type: ignore[arg-type]
-    try:
-        pa.array([0.0])
-    finally:
-        sys.meta_path.remove(_NoPandasFinder)  # type: ignore[arg-type]
 
 
 def iso_time(t_ns: int) -> str:
@@ -448,7 +416,6 @@ class RerunSink(Sink):
             If the .rrd file cannot be created or the viewer cannot be started.
         """
         os.environ["RERUN_TELEMETRY_ENABLED"] = "false"
-        spare_pandas_import()
         self.run = run
         with self._strict_scope() if self.strict else contextlib.nullcontext():
             stream, self.viewer_pid = open_stream(self.target, APPLICATION_ID, run.run_id,
