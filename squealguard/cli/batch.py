@@ -262,7 +262,8 @@ def format_batch(result: BatchResult, wheels: dict[str, tuple[dict, int]]) -> st
             count += f" ({w['windows']} time window{'s' if w['windows'] != 1 else ''})"
         lines.append(f"worker {w['worker']}: {count}, peak memory "
                      f"{_bytes_text(w['peak_rss_bytes'])}" + (f" (limit {_bytes_text(limit)})" if limit else
-                                                              " (no limit)"))
+                                                              " (no limit)")
+                     + f", {w.get('cpu_seconds') or 0.0:.1f} s CPU in replays")
     counts = ", ".join(f"{result.count(k)} {k}" for k in ("complete", "partial", "failed", "skipped"))
     lines.append(f"{counts}; events stored in {result.store}")
     lines.extend(f"note: {n}" for n in result.notes)

@@ -1,7 +1,9 @@
 """Batch replay: many recordings through the pipeline, in parallel on Dask, into one event store.
 
 Each recording is one task, submitted largest file first (a long drive starts early instead of
-ending the batch alone). A task (:func:`replay_recording`) runs the pipeline
+ending the batch alone); on Dask, a long MCAP recording that would end the batch alone is several tasks, one
+per time window (:class:`WindowPolicy`, :class:`Window`), read through the chunk index and merged into one
+result by the coordinator (:func:`merge_windows`, docs/batch.md). A task (:func:`replay_recording`) runs the pipeline
 without a store and without sinks and returns plain data (:class:`ReplayResult`:
 the events, the brake applications per wheel, the input report), so workers
 never touch the store. The coordinating process writes the results into the
@@ -168,8 +170,8 @@ class ReplayResult:
     data_first_ns: int | None = None  # time of the first item the run fed (a window's: after its read start)
     data_last_ns: int | None = None  # time of the last item it fed
     windows: int = 1  # how many windows the recording was replayed in (a merged result)
-    #: Each task behind a merged result: (worker, peak resident memory, memory limit)
-    tasks: list[tuple[str, int | None, int | None]] = field(default_factory=list)
+    #: Each task behind a (merged) result: (worker, peak resident memory, memory limit, CPU seconds)
+    tasks: list[tuple[str, int | None, int | None, float]] = field(default_factory=list)
 
 
 @dataclass(frozen=True)
@@ -310,7 +312,7 @@ def replay_recording(path: str, recording_id: str, options: BatchOptions = Batch
                               wall_seconds=time.perf_counter() - wall0, worker=worker)
     result.peak_rss_bytes, result.memory_limit_bytes = peak_rss_bytes(), _worker_memory_limit()
     result.window = window
-    result.tasks = [(worker, result.peak_rss_bytes, result.memory_limit_bytes)]
+    result.tasks = [(worker, result.peak_rss_bytes, result.memory_limit_bytes, result.cpu_seconds)]
     return result
 
 
@@ -682,7 +684,7 @@ class RecordingOutcome:
     peak_rss_bytes: int | None = None  # the worker's peak memory after this task (BatchResult.worker_memory)
     memory_limit_bytes: int | None = None  # the Dask worker's memory limit (None: none, or not on Dask)
     windows: int = 1  # time windows it was replayed in (docs/batch.md)
-    tasks: list[tuple[str, int | None, int | None]] = field(default_factory=list)  # (worker, peak, limit) per task
+    tasks: list[tuple[str, int | None, int | None, float]] = field(default_factory=list)  # (worker, peak, limit, CPU s)
 
     @property
     def name(self) -> str:
@@ -870,15 +872,18 @@ class BatchResult:
 
     def worker_memory(self) -> list[dict[str, Any]]:
         """Each worker process that replayed recordings: its peak resident memory, its memory limit (the
-        Dask worker's, None when it has none: this process, or a worker without one) and its recordings."""
+        Dask worker's, None when it has none: this process, or a worker without one), its recordings, the time
+        windows among its tasks and the CPU seconds of its replays."""
         workers: dict[str, dict[str, Any]] = {}
         for o in self.processed:
             seen: set[str] = set()
-            for worker, peak, limit in o.tasks or [(o.worker or "", o.peak_rss_bytes, o.memory_limit_bytes)]:
+            for worker, peak, limit, cpu_s in o.tasks or [(o.worker or "", o.peak_rss_bytes, o.memory_limit_bytes,
+                                                           o.cpu_seconds or 0.0)]:
                 if not worker:
                     continue
                 entry = workers.setdefault(worker, {"worker": worker, "peak_rss_bytes": None, "recordings": 0,
-                                                    "windows": 0, "memory_limit_bytes": limit})
+                                                    "windows": 0, "memory_limit_bytes": limit, "cpu_seconds": 0.0})
+                entry["cpu_seconds"] += cpu_s  # the replays' CPU time on this worker (its busy time on an idle core)
                 entry["recordings"] += worker not in seen
                 entry["windows"] += o.windows > 1  # tasks that were one time window of a recording
                 seen.add(worker)
