@@ -7,9 +7,10 @@ of the quiet pieces, band-passed around the prior, with a stabilisation check; c
 modes separated and reported in ``other_modes``; standard errors from a jackknife
 over segments). A stretch whose estimate would be unsound gives none ("not identified",
 ``not_identified``): SSI-cov found no mode at the spectrum's peak, or ζ's standard error exceeds
-``ssi_max_damping_std_relative`` (the stretch was too short; its data are kept for the next
-quiet stretch). Welch spectra of the quiet stretches, averaged by the median over
-segments, locate the peak and are fitted with the acceleration response of a
+``ssi_max_damping_std_relative`` (the stretch was too short or too noisy; its data are kept for the next
+quiet stretch). Each event also carries ``reference``: the combined estimate of the recent stretches
+(``combine_estimates``) that the resonance check uses from then on. Welch spectra of the quiet
+stretches, averaged by the median over segments, locate the peak and are fitted with the acceleration response of a
 single mode under broadband torque,
 
     S(f) = C f⁴ / ((f_n² − f²)² + (2 ζ f_n f)²) + B,
@@ -90,9 +91,10 @@ class HubModeConfig:
     drift_threshold_relative
         Fall of f_n below the baseline that counts as drift.
     reference_estimates
-        The resonance check uses the median frequency and damping of the last this many
-        estimates since the start or the last drift (one estimate's damping scatters by
-        ≈ 5 %, and the resonance threshold is in bandwidths 2 ζ f_n).
+        The resonance check uses the combined estimate of the last this many estimates since the
+        start or the last drift (``combine_estimates``: medians, with standard errors from the
+        estimates' own and, when they disagree, from their scatter; one 3–10 s estimate's damping
+        scatters by ≈ 7 %, and the resonance threshold is in bandwidths 2 ζ f_n).
     baseline_estimates
         Number of first estimates whose median is the baseline.
     min_peak_prominence_db
@@ -102,7 +104,8 @@ class HubModeConfig:
     method
         ``ssi-cov`` (SSI-cov, cross-checked with the fit) or ``fit`` (the fit alone).
     ssi_segment_s, ssi_groups
-        SSI segment length (covariances per segment) and jackknife groups.
+        SSI segment length (covariances per segment) and jackknife groups (10: with 6 the standard
+        errors came out too small, the error over the standard error had an rms of 1.58 instead of ≈ 1.1).
     ssi_max_order, ssi_order_step, ssi_lag_periods
         Model orders 4 … max in steps; block rows spanning this many periods of the prior.
     ssi_max_damping_std_relative
@@ -126,8 +129,8 @@ class HubModeConfig:
     baseline_estimates: int = 2
     min_peak_prominence_db: float = 10.0
     method: str = "ssi-cov"
-    ssi_segment_s: float = 0.5
-    ssi_groups: int = 6
+    ssi_segment_s: float = 0.25
+    ssi_groups: int = 10
     ssi_max_order: int = 20
     ssi_order_step: int = 2
     ssi_lag_periods: float = 8.0
@@ -198,6 +201,59 @@ class HubModeEstimate:
     segments_rejected: int = 0  # SSI segments left out (band energy an outlier: an impact)
     cross_check: dict | None = None
     other_modes: tuple[dict, ...] = ()
+
+
+@dataclass(frozen=True)
+class HubModeReference:
+    """The combined estimate of several stretches (what the resonance check uses) and its uncertainty.
+
+    ``*_std`` are standard errors; a 95 % interval is t(0.975, ``dof``) × the standard error.
+    """
+
+    frequency_hz: float
+    frequency_std_hz: float
+    damping_ratio: float
+    damping_ratio_std: float
+    estimates: int
+    dof: int
+    spread_inflated: bool  # the estimates scatter more than their own standard errors allow: errors from the spread
+
+    def as_dict(self) -> dict[str, float | int | bool]:
+        return {"frequency_hz": self.frequency_hz, "frequency_std_hz": self.frequency_std_hz,
+                "damping_ratio": self.damping_ratio, "damping_ratio_std": self.damping_ratio_std,
+                "estimates": self.estimates, "dof": self.dof, "spread_inflated": self.spread_inflated}
+
+
+#: Standard error of the median over that of the mean, for normal scatter (√(π/2) for many; 1.16 for 3).
+MEDIAN_EFFICIENCY = math.sqrt(math.pi / 2)
+
+
+def _combined_error(values: np.ndarray, errors: np.ndarray) -> tuple[float, bool]:
+    """Standard error of the median of ``values`` whose own standard errors are ``errors``, inflated by the
+    Birge ratio √(χ² / (n − 1)) when the values scatter about their mean more than their errors allow."""
+    n = values.size
+    formal = float(np.sqrt(np.sum(errors ** 2))) / n * (MEDIAN_EFFICIENCY if n >= 3 else 1.0)
+    if n < 2:
+        return formal, False
+    with np.errstate(divide="ignore", invalid="ignore"):
+        chi2 = float(np.sum(((values - values.mean()) / errors) ** 2))
+    ratio = math.sqrt(chi2 / (n - 1)) if math.isfinite(chi2) else math.inf
+    return (formal * ratio, True) if ratio > 1 else (formal, False)
+
+
+def combine_estimates(estimates: list[HubModeEstimate]) -> HubModeReference:
+    """f and ζ: the medians of the estimates (robust to one wrong stretch); standard errors: each estimate's
+    (from its own segment spread) combined for the median, and, if the estimates scatter more than those allow
+    (χ² over n − 1 dof above 1), scaled up to the scatter (then ``dof`` = n − 1: the spread of n stretches is
+    all that is known). With one estimate: its own."""
+    f = np.array([e.frequency_hz for e in estimates])
+    z = np.array([e.damping_ratio for e in estimates])
+    f_std, f_inflated = _combined_error(f, np.array([e.frequency_std_hz for e in estimates]))
+    z_std, z_inflated = _combined_error(z, np.array([e.damping_ratio_std for e in estimates]))
+    own_dof = sum(max(1, e.segment_estimates - 1) for e in estimates)
+    dof = len(estimates) - 1 if (f_inflated or z_inflated) else own_dof
+    return HubModeReference(float(np.median(f)), f_std, float(np.median(z)), z_std, len(estimates), max(1, dof),
+                            f_inflated or z_inflated)
 
 
 def fit_single_mode(freqs: np.ndarray, psd: np.ndarray, peak_hz: float,
@@ -415,6 +471,9 @@ class HubModeIdentifier:
 
     def _end_quiet(self, keep_if_uncertain: bool = False) -> list[Event]:
         events: list[Event] = []
+        if self._kept_segments and self._segments <= self._kept_segments:
+            self._discard()  # kept after a refusal and nothing came since: the same data would be refused again
+            return events
         if self._psd_parts and self._quiet_s >= self.config.min_quiet_s:
             # median over segments (its bias, ln 2 for χ²₂ periodograms, is the same at every frequency)
             self._refusal = None
@@ -561,8 +620,7 @@ class HubModeIdentifier:
                          f"ζ {100 * check['damping_ratio']:.2f} %)")
         else:
             note = f"hub-mode identification: Welch {self._n} at {self._rate:g} Hz, single-mode fit"
-        events = [Event("hub_mode", self.wheel, estimate.start_ns, estimate.end_ns, self.channel, data,
-                        tuple(sorted(self._degraded)), (note,))]
+        events: list[Event] = []
         if len(self.estimates) == self.config.baseline_estimates:
             freqs = np.array([e.frequency_hz for e in self.estimates])
             self._baseline = float(np.median(freqs))
@@ -581,16 +639,32 @@ class HubModeIdentifier:
                                         "drop_percent": 100 * fall / self._baseline,
                                         "significance_sigma": fall / combined if combined > 0 else math.inf,
                                     }, (), ("hub-mode drift: fall below baseline",)))
-        return events
+        # what the resonance check uses from now on (this estimate combined with the recent ones)
+        combined = self.combined
+        data["reference"] = {**combined.as_dict(), "used": self._usable(combined)}
+        return [Event("hub_mode", self.wheel, estimate.start_ns, estimate.end_ns, self.channel, data,
+                      tuple(sorted(self._degraded)), (note,)), *events]
 
     @property
     def reference(self) -> tuple[float, float, int] | None:
-        """(f_n, ζ, estimates used): medians of the last ``reference_estimates`` since the start or the drift."""
-        recent = self.estimates[self._reference_from:][-max(1, self.config.reference_estimates):]
-        if not recent:
+        """(f_n, ζ, estimates used) of the combined estimate (``combined``) that the resonance check uses; None
+        before the first estimate and while the combined ζ is too uncertain (its standard error above
+        ``ssi_max_damping_std_relative`` of ζ: the estimates disagree), so the check falls back to the twin's mode
+        or says ``resonant: null``, never "not resonant" on a doubtful ζ."""
+        combined = self.combined
+        if combined is None or not self._usable(combined):
             return None
-        return (float(np.median([e.frequency_hz for e in recent])),
-                float(np.median([e.damping_ratio for e in recent])), len(recent))
+        return combined.frequency_hz, combined.damping_ratio, combined.estimates
+
+    def _usable(self, combined: HubModeReference) -> bool:
+        return combined.damping_ratio_std <= self.config.ssi_max_damping_std_relative * combined.damping_ratio
+
+    @property
+    def combined(self) -> HubModeReference | None:
+        """The estimate the resonance check uses, with its uncertainty (``combine_estimates`` of the last
+        ``reference_estimates`` since the start or the drift); None before the first estimate."""
+        recent = self.estimates[self._reference_from:][-max(1, self.config.reference_estimates):]
+        return combine_estimates(recent) if recent else None
 
     @property
     def latest(self) -> HubModeEstimate | None:

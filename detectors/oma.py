@@ -36,7 +36,6 @@ Pure functions of numpy arrays (numpy and scipy only, no I/O).
 
 from __future__ import annotations
 
-import itertools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -158,16 +157,19 @@ def block_hankel(covariances: np.ndarray, block_rows: int) -> np.ndarray:
 
 
 def ssi_poles(hankel: np.ndarray, channels: int, sample_rate_hz: float, orders: Sequence[int],
-              band_hz: tuple[float, float] | None = None, max_damping: float = 1.0) -> list[OrderPoles]:
+              band_hz: tuple[float, float] | None = None, max_damping: float = 1.0,
+              amplitudes: bool = True) -> list[OrderPoles]:
     """The poles (positive frequency only) of each model order, from one SVD and one QR.
 
-    With ``band_hz`` only poles within 2 % of the band and damped less than ``max_damping`` are kept.
+    With ``band_hz`` only poles within 2 % of the band and damped less than ``max_damping`` are kept. Without
+    ``amplitudes`` only the eigenvalues are computed (about a third cheaper): amplitudes are NaN, shapes 1.
     """
-    return ssi_poles_batch(hankel[None], channels, sample_rate_hz, orders, band_hz, max_damping)[0]
+    return ssi_poles_batch(hankel[None], channels, sample_rate_hz, orders, band_hz, max_damping, amplitudes)[0]
 
 
 def ssi_poles_batch(hankels: np.ndarray, channels: int, sample_rate_hz: float, orders: Sequence[int],
-                    band_hz: tuple[float, float] | None = None, max_damping: float = 1.0) -> list[list[OrderPoles]]:
+                    band_hz: tuple[float, float] | None = None, max_damping: float = 1.0,
+                    amplitudes: bool = True) -> list[list[OrderPoles]]:
     """``ssi_poles`` of a stack of Hankel matrices (records, rows, rows): one batched LAPACK call per step
     (SVD, QR, and per order solve and eig), the same result as one call per matrix."""
     u, s, vt = np.linalg.svd(hankels)  # LAPACK gesdd
@@ -184,8 +186,11 @@ def ssi_poles_batch(hankels: np.ndarray, channels: int, sample_rate_hz: float, o
     def poles_of(order: int, k: slice) -> list[OrderPoles]:
         try:
             a = np.linalg.solve(r[k, :order, :order], shifted[k, :order, :order])
-            mu, psi = np.linalg.eig(a)
-            psi_inv = np.linalg.inv(psi)
+            if amplitudes:
+                mu, psi = np.linalg.eig(a)
+                psi_inv = np.linalg.inv(psi)
+            else:
+                mu = np.linalg.eigvals(a)
         except np.linalg.LinAlgError:
             if k.stop - k.start > 1:  # one singular record spoils the batch: each on its own
                 return [p for j in range(k.start, k.stop) for p in poles_of(order, slice(j, j + 1))]
@@ -195,6 +200,13 @@ def ssi_poles_batch(hankels: np.ndarray, channels: int, sample_rate_hz: float, o
         magnitude = np.abs(lam)
         wanted = (mu.imag > 0) & (-lam.real < max_damping * magnitude) & (magnitude >= w_low) & \
             (magnitude <= w_high)
+        if not amplitudes:
+            out = []
+            for j in range(mu.shape[0]):
+                m = magnitude[j, wanted[j]]
+                out.append(OrderPoles(order, m / (2 * math.pi), -lam[j, wanted[j]].real / m, np.full(m.size, np.nan),
+                                      np.ones((channels, m.size))))
+            return out
         # φ = C ψ and the modal amplitude |φ| ‖ψ⁻¹ G‖ of every pole, then the wanted ones of each record
         shapes = observability[k, :channels, :order] @ psi  # (records, channels, poles)
         norms = np.linalg.norm(shapes, axis=1)
@@ -218,26 +230,27 @@ def ssi_poles_batch(hankels: np.ndarray, channels: int, sample_rate_hz: float, o
 
 
 def stabilise(poles_by_order: list[OrderPoles], params: SSIParameters) -> StablePoles:
-    """The stable poles: those close to a pole of the previous order in f, ζ, amplitude (and MAC)."""
-    parts: list[tuple[int, np.ndarray, np.ndarray, np.ndarray]] = []
-    for previous, current in itertools.pairwise(poles_by_order):
-        if not current.size or not previous.size:
-            continue
-        f, z, amp = current.frequency_hz[:, None], current.damping_ratio[:, None], current.amplitude[:, None]
-        close = ((np.abs(previous.frequency_hz - f) <= params.tol_frequency * f)
-                 & (np.abs(previous.damping_ratio - z) <= params.tol_damping * z)
-                 & (np.abs(previous.amplitude - amp) <= params.tol_amplitude * amp))
-        if current.shapes.shape[0] > 1:  # unit-norm shapes: MAC = |φ_a^H φ_b|²
-            close &= np.abs(current.shapes.conj().T @ previous.shapes) ** 2 >= 1 - params.tol_mac
-        stable = close.any(axis=1) & (params.min_damping < current.damping_ratio) & \
-            (current.damping_ratio < params.max_damping)
-        if stable.any():
-            parts.append((current.order, current.frequency_hz[stable], current.damping_ratio[stable],
-                          current.amplitude[stable]))
-    if not parts:
+    """The stable poles: those close to a pole of the previous order in f, ζ, amplitude (where computed) and,
+    with more than one channel, MAC; all pairs of consecutive orders compared in one set of array operations."""
+    sizes = [p.size for p in poles_by_order]
+    if not sum(sizes):
         return StablePoles(np.empty(0, int), np.empty(0), np.empty(0), np.empty(0))
-    return StablePoles(np.concatenate([np.full(p[1].size, p[0]) for p in parts]),
-                       *(np.concatenate([p[k] for p in parts]) for k in (1, 2, 3)))
+    level = np.repeat(np.arange(len(poles_by_order)), sizes)
+    order = np.repeat([p.order for p in poles_by_order], sizes)
+    f = np.concatenate([p.frequency_hz for p in poles_by_order])
+    z = np.concatenate([p.damping_ratio for p in poles_by_order])
+    amp = np.concatenate([p.amplitude for p in poles_by_order])
+    # rows: a pole; columns: the poles of the previous order in the list
+    close = ((level[:, None] == level[None, :] + 1)
+             & (np.abs(f[None, :] - f[:, None]) <= params.tol_frequency * f[:, None])
+             & (np.abs(z[None, :] - z[:, None]) <= params.tol_damping * z[:, None]))
+    if np.isfinite(amp).all():
+        close &= np.abs(amp[None, :] - amp[:, None]) <= params.tol_amplitude * amp[:, None]
+    shapes = np.concatenate([p.shapes for p in poles_by_order], axis=1)
+    if shapes.shape[0] > 1:  # unit-norm shapes: MAC = |φ_a^H φ_b|²
+        close &= np.abs(shapes.conj().T @ shapes) ** 2 >= 1 - params.tol_mac
+    stable = close.any(axis=1) & (params.min_damping < z) & (z < params.max_damping)
+    return StablePoles(order[stable], f[stable], z[stable], amp[stable])
 
 
 def _median(values: np.ndarray) -> float:
@@ -297,7 +310,7 @@ def ssi_cov(y: np.ndarray, sample_rate_hz: float, band_hz: tuple[float, float],
     rows = block_rows or block_rows_for(sample_rate_hz, centre, params)
     covariances = output_covariances(y, 2 * rows - 1)
     poles = ssi_poles(block_hankel(covariances, rows), y.shape[0], sample_rate_hz, params.orders, band_hz,
-                      params.max_damping)
+                      params.max_damping, amplitudes=y.shape[0] > 1)
     return cluster_modes(stabilise(poles, params), len(poles), band_hz, params)
 
 
@@ -429,7 +442,8 @@ def identify(pieces: Sequence[np.ndarray], sample_rate_hz: float, band_hz: tuple
     masks = np.vstack([np.ones(g, bool), ~np.eye(g, dtype=bool)])
     hankels = np.array([block_hankel(group_sums[m].sum(axis=0) / group_weights[m].sum(), rows) for m in masks])
     estimates = [cluster_modes(stabilise(poles, params), len(poles), band_hz, params)
-                 for poles in ssi_poles_batch(hankels, channels, rate, params.orders, band_hz, params.max_damping)]
+                 for poles in ssi_poles_batch(hankels, channels, rate, params.orders, band_hz, params.max_damping,
+                                              amplitudes=channels > 1)]
     modes, replicates = estimates[0], estimates[1:]
     result = []
     for mode in modes:

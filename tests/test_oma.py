@@ -103,17 +103,51 @@ def demo_hub_modes():
 
 
 def test_the_demo_hub_mode_is_within_the_aims(demo_hub_modes):
-    assert len(demo_hub_modes) >= 3
+    # the quiet data of 21-49 s (weak road input near standstill) give ζ ± 23-27 % (10 jackknife groups): refused as
+    # too uncertain instead of the 0.75 % ± 0.07 % (-25 %) that 6 groups reported there
+    assert len(demo_hub_modes) >= 2
     for event in demo_hub_modes:
         d = event.data
         assert d["method"] == "ssi-cov"
         assert d["frequency_hz"] == pytest.approx(DEMO_F_H, rel=0.005)
-        # each stretch's ζ within 30 %: on the demo wheel (spoke inertia, f_H 1596 Hz) one 7.6 s stretch reads
-        # 0.75 % ± 0.07 % (-25 %, outside its own uncertainty): the 15 % aim of issue 15 holds for the median only
-        assert d["damping_ratio"] == pytest.approx(0.01, rel=0.30)
+        assert d["damping_ratio"] == pytest.approx(0.01, rel=0.15)
+        assert abs(d["damping_ratio"] - 0.01) <= stats.t.ppf(0.975, d["segment_estimates"] - 1) * d["damping_ratio_std"]
         assert d["cross_check"]["agrees"] is True  # torque-driven demo: the fit's assumptions hold there
-        assert 0 < d["damping_ratio_std"] < 0.3 * d["damping_ratio"]
-    assert np.median([e.data["damping_ratio"] for e in demo_hub_modes]) == pytest.approx(0.01, rel=0.15)
+        assert 0 < d["damping_ratio_std"] < 0.2 * d["damping_ratio"]
+    # what the resonance check uses: the combined estimate, within 15 % and covered by its own interval
+    reference = demo_hub_modes[-1].data["reference"]
+    assert reference["estimates"] == len(demo_hub_modes)
+    assert reference["damping_ratio"] == pytest.approx(0.01, rel=0.15)
+    t = stats.t.ppf(0.975, reference["dof"])
+    assert abs(reference["damping_ratio"] - 0.01) <= t * reference["damping_ratio_std"]
+
+
+def test_the_combined_estimate_is_the_median_with_errors_from_the_stretches_and_their_scatter():
+    from squealguard.detectors.hub_mode import HubModeEstimate, combine_estimates
+
+    def estimate(zeta: float, zeta_std: float) -> HubModeEstimate:
+        return HubModeEstimate(F_H, 2.0, zeta, zeta_std, T0_NS, T0_NS + NS_PER_S, 30, 4.0, "ssi-cov", 10)
+
+    [one] = [combine_estimates([estimate(0.0100, 0.0007)])]
+    assert (one.damping_ratio, one.damping_ratio_std, one.dof, one.estimates) == (0.0100, 0.0007, 9, 1)
+    # agreeing stretches: the median, √(π/2) × the standard error of their mean, their own 27 dof
+    agree = combine_estimates([estimate(z, 0.0007) for z in (0.0097, 0.0100, 0.0104)])
+    assert agree.damping_ratio == 0.0100 and not agree.spread_inflated and agree.dof == 27
+    assert agree.damping_ratio_std == pytest.approx(np.sqrt(np.pi / 2) * 0.0007 / np.sqrt(3))
+    # stretches that disagree beyond their errors: the errors scaled up to the scatter, n − 1 dof
+    spread = combine_estimates([estimate(z, 0.0003) for z in (0.0080, 0.0100, 0.0125)])
+    assert spread.spread_inflated and spread.dof == 2
+    assert spread.damping_ratio_std == pytest.approx(np.sqrt(np.pi / 2) * np.std([0.008, 0.01, 0.0125], ddof=1)
+                                                     / np.sqrt(3))
+    identifier = HubModeIdentifier("front/hub_accel", HubModeConfig())
+    identifier._setup(FS)
+    for z in (0.0080, 0.0100, 0.0125):
+        [event] = identifier._report(estimate(z, 0.0003))
+    assert event.data["reference"] == {**spread.as_dict(), "used": True} and identifier.reference == (F_H, 0.0100, 3)
+    # estimates that disagree so much that the combined ζ is too uncertain: not used (the twin's mode or null)
+    for z in (0.004, 0.02):
+        [event] = identifier._report(estimate(z, 0.0003))
+    assert event.data["reference"]["used"] is False and identifier.reference is None
 
 
 # ------------------------------------------------------------ issue 15: refusals, stabilisation, speed-ups

@@ -225,7 +225,8 @@ def _hub_noise(seconds: float, seed: int) -> np.ndarray:
 def test_hub_mode_identification_leaves_bad_blocks_out_and_marks_the_estimate(value):
     x = _hub_noise(10.0, seed=11)
     x[int(2.0 * FS) + 5] = value
-    identifier = HubModeIdentifier("front/hub_accel", HubModeConfig(max_quiet_s=6.0))
+    # the first 6 s read ζ 1.16 ± 0.24 %: not refused as too uncertain here, this test is about the bad block
+    identifier = HubModeIdentifier("front/hub_accel", HubModeConfig(max_quiet_s=6.0, ssi_max_damping_std_relative=0.5))
     events: list[Event] = []
     for i in range(0, x.size, BLOCK):
         events += identifier.feed(SampleBlock("front/hub_accel", "m/s^2", ns(i / FS), FS, x[i:i + BLOCK], i))
