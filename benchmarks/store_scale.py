@@ -34,6 +34,7 @@ import functools
 import io
 import os
 import shutil
+import sqlite3
 import sys
 import tempfile
 import time
@@ -134,6 +135,55 @@ class Filler:
                 store.finish_recording(rid, partial=False)
                 self.recordings += 1
         return time.perf_counter() - t0
+
+
+def replicate(path: Path, recordings: int, target: int) -> float:
+    """Grow a store of ``recordings`` synthesised recordings to ``target`` by copying them inside SQLite, each copy
+    with new recording and event ids and later times (the same vehicles and wheels: each wheel's history grows);
+    the time it took, s.
+
+    The rows are the ones the store's API wrote (events, tracks, life summaries, stats), copied; minutes instead
+    of hours at 10⁶ events on a loaded machine. What a copy does not renew: the times inside the time series,
+    and the first-event keys of the unknown-damage reasons in the summaries (they only order the reasons).
+    """
+    t0 = time.perf_counter()
+    span_ns = (recordings // VEHICLES) * DAY_NS
+    db = sqlite3.connect(path, isolation_level=None)
+    db.execute("PRAGMA synchronous = OFF")
+    columns = [row[1] for row in db.execute("PRAGMA table_info(recordings)")]
+    rec_id = "printf('bench%06d', CAST(substr(recording_id, 6) AS INTEGER) + ?)"
+    bench = "recording_id LIKE 'bench%'"
+    copies = -(-target // recordings)
+    for k in range(1, copies):
+        n = min(recordings, target - k * recordings)
+        if n <= 0:
+            break
+        shift, offset = k * span_ns, k * recordings
+        chosen = f"{bench} AND CAST(substr(recording_id, 6) AS INTEGER) < {n}"
+        values = {"recording_id": rec_id, "start_ns": "start_ns + ?", "end_ns": "end_ns + ?",
+                  "duplicate_of": "NULL", "path": f"path || '#copy{k}'"}
+        select = ", ".join(values.get(c, c) for c in columns)
+        args = [offset if c == "recording_id" else shift for c in columns if c in ("recording_id", "start_ns",
+                                                                                    "end_ns")]
+        db.execute("BEGIN")
+        db.execute(f"INSERT INTO recordings ({', '.join(columns)}) SELECT {select} FROM recordings WHERE {chosen}",
+                   args)
+        db.execute(f"INSERT INTO events (event_id, recording_id, kind, wheel, wheel_id, start_ns, end_ns, resonant, "
+                   f"damage, payload) SELECT event_id || '-{k}', {rec_id}, kind, wheel, wheel_id, start_ns + ?, "
+                   "end_ns + ?, resonant, damage, json_set(payload, '$.event_id', event_id || '-" + str(k) + "', "
+                   "'$.start_ns', start_ns + ?, '$.end_ns', end_ns + ?) FROM events WHERE " + chosen,
+                   (offset, shift, shift, shift, shift))
+        db.execute(f"INSERT INTO event_tracks (event_id, tracks) SELECT t.event_id || '-{k}', t.tracks FROM "
+                   f"event_tracks t JOIN events e ON e.event_id = t.event_id WHERE {chosen}")
+        db.execute(f"INSERT INTO life_summaries (recording_id, wheel_id, events, squeal_events, damage, "
+                   f"unknown_damage_events, life) SELECT {rec_id}, wheel_id, events, squeal_events, damage, "
+                   f"unknown_damage_events, life FROM life_summaries WHERE {chosen}", (offset,))
+        db.execute(f"INSERT INTO recording_stats (recording_id, wheel, wheel_id, brake_applications, data_seconds, "
+                   f"start_ns, distance_km) SELECT {rec_id}, wheel, wheel_id, brake_applications, data_seconds, "
+                   f"start_ns + ?, distance_km FROM recording_stats WHERE {chosen}", (offset, shift))
+        db.execute("COMMIT")
+    db.close()
+    return time.perf_counter() - t0
 
 
 class StoreClock:
@@ -282,6 +332,9 @@ def main() -> int:
     parser.add_argument("--from", dest="source", default=None, metavar="DIR",
                         help="with --keep: start a size that is not kept yet from DIR/fleet-N.db (kept by an earlier "
                         "run, e.g. of an older schema), copied and upgraded when opened; the upgrade is timed")
+    parser.add_argument("--replicate", action="store_true",
+                        help="with --keep: grow each size from the one before by copying its synthesised recordings "
+                        "inside SQLite (replicate()) instead of writing new ones through the API")
     parser.add_argument("--advise", type=int, default=10_000, metavar="N",
                         help="time 'advise' (every squeal event of the store) up to this size (default 10⁴)")
     args = parser.parse_args()
@@ -316,7 +369,11 @@ def main() -> int:
                 filler.path = path
                 if path.exists():
                     filler.recordings = filler.stored_recordings()
-            fill_s = filler.fill_to(size)
+            if args.replicate and rows and filler.recordings < size // EVENTS_PER_RECORDING:
+                fill_s = replicate(filler.path, filler.recordings, size // EVENTS_PER_RECORDING)
+                filler.recordings = filler.stored_recordings()
+            else:
+                fill_s = filler.fill_to(size)
             size_gb = filler.path.stat().st_size / 1e9
             times = measure(filler.path, wheel_id, folder / "report", args.repeat, advise=size <= args.advise)
             shutil.rmtree(folder / "report", ignore_errors=True)

@@ -356,3 +356,27 @@ def test_events_last_gives_the_latest_oldest_first(tmp_path, capsys):
     assert len(capsys.readouterr().out.splitlines()) == 8
     assert main(["events", "--json", "--store", str(path)]) == 0
     assert len(json.loads(capsys.readouterr().out)) == 7  # --json: all, unless --limit says otherwise
+
+
+def test_summaries_of_another_summary_version_are_rewritten_once_when_opened(tmp_path, caplog):
+    from squealguard.service.life_summary import LIFE_SUMMARY_VERSION
+    from squealguard.service.risk import wheel_risk
+
+    path = tmp_path / "s.db"
+    with EventStore(path) as store:
+        store.begin_recording("r", "a.mcap", "bike")
+        store.write_events("r", [(squeal(1.0 + i, 1e-3, i), "wheel-A") for i in range(3)])
+        before = wheel_risk(store, "wheel-A")
+    db = sqlite3.connect(path)
+    db.execute("UPDATE life_summaries SET life = json_set(life, '$.v', 0)")  # as an older squealguard wrote them
+    db.execute("DELETE FROM meta WHERE key = 'life_summary_version'")
+    db.commit()
+    db.close()
+    caplog.set_level("INFO")
+    with EventStore(path, create=False) as store:
+        assert "life summaries rewritten" in caplog.text
+        assert wheel_risk(store, "wheel-A") == before
+    db = sqlite3.connect(path)
+    assert db.execute("SELECT DISTINCT json_extract(life, '$.v') FROM life_summaries").fetchall() == [
+        (LIFE_SUMMARY_VERSION,)]
+    db.close()

@@ -182,3 +182,26 @@ def test_data_keys_read_only_those_fields(tmp_path: Path) -> None:
     with EventStore(path, create=False) as store:
         (damaged, *_) = store.events(data_keys=("frequency_hz",))
     assert damaged["payload_damaged"].startswith("not JSON") and damaged["data"] == {}
+
+
+def test_readers_without_tracks_never_read_the_tracks_table(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """Tables, ``wheel show``, ``wheel list`` and the risk read no time series: with ``event_tracks`` gone they
+    still answer (``report`` reads the events the same way, ``tracks=False``)."""
+    from squealguard.cli.main import main
+
+    path = tmp_path / "s.db"
+    with EventStore(path) as store:
+        store.begin_recording("r", "a.mcap", "bike")
+        store.write_events("r", [(squeal(10.0 + 5 * i, i), "front") for i in range(3)])
+        store.finish_recording("r", partial=False)
+    db = sqlite3.connect(path)
+    db.execute("DROP TABLE event_tracks")
+    db.commit()
+    db.close()
+    with EventStore(path, create=False) as store:
+        assert len(store.events(tracks=False)) == 3
+        with pytest.raises(StoreError, match="no such table: event_tracks"):
+            store.events()
+    for argv in (["events"], ["wheel", "show", "front"], ["wheel", "list"]):
+        assert main([*argv, "--store", str(path)]) == 0, argv
+    assert "3 squeal events" in capsys.readouterr().out

@@ -67,7 +67,7 @@ from squealguard.service.identity import (
     same_samples,
 )
 from squealguard.service.identity import recording_id as _recording_id
-from squealguard.service.life_summary import LifeSummary, StaleSummaryError, summarise
+from squealguard.service.life_summary import LIFE_SUMMARY_VERSION, LifeSummary, StaleSummaryError, summarise
 from squealguard.sinks.guard import SinkFailure
 
 #: 2: recording ids hash content and vehicle; ``recordings`` has ``content_id``, ``start_ns``, ``end_ns``,
@@ -580,6 +580,7 @@ class EventStore:
         self._check_existing()  # before anything writes to a file that may not be ours
         self._add_sink_errors_column()
         self._migrate()
+        self._renew_summaries()
         self._set_wal()
 
     def _open_read_only(self) -> None:
@@ -640,6 +641,8 @@ class EventStore:
                     self._db.execute(statement)
             self._db.execute("INSERT OR IGNORE INTO meta VALUES ('schema_version', ?)", (str(SCHEMA_VERSION),))
             self._db.execute("INSERT OR IGNORE INTO meta VALUES ('application', 'squealguard')")
+            self._db.execute("INSERT OR IGNORE INTO meta VALUES ('life_summary_version', ?)",
+                             (str(LIFE_SUMMARY_VERSION),))
 
     def _schema_version(self) -> int:
         """The store's schema version (``meta``), checked: one line if it is missing or not a number."""
@@ -750,6 +753,8 @@ class EventStore:
                              "e.recording_id = recordings.recording_id)")
             summaries = self._rebuild_summaries()
             self._db.execute("UPDATE meta SET value = '3' WHERE key = 'schema_version'")
+            self._db.execute("INSERT OR REPLACE INTO meta VALUES ('life_summary_version', ?)",
+                             (str(LIFE_SUMMARY_VERSION),))
         log.warning("%s: upgraded to schema version %d in %.1f s (%d events' tracks moved, %d summaries)", self.path,
                     SCHEMA_VERSION, time.monotonic() - t0, moved, summaries)
 
@@ -776,6 +781,20 @@ class EventStore:
                                  f"rowid <= ? AND {has_tracks}", (last, upto))
             last = upto
         return moved
+
+    def _renew_summaries(self) -> None:
+        """Rewrite every life summary once when they were written by another :data:`LIFE_SUMMARY_VERSION`
+        (``meta.life_summary_version``), so that readers never rebuild them from the events one by one."""
+        row = self._db.execute("SELECT value FROM meta WHERE key = 'life_summary_version'").fetchone()
+        if row is not None and row[0] == str(LIFE_SUMMARY_VERSION):
+            return
+        t0 = time.monotonic()
+        with self._transaction():
+            summaries = self._rebuild_summaries()
+            self._db.execute("INSERT OR REPLACE INTO meta VALUES ('life_summary_version', ?)",
+                             (str(LIFE_SUMMARY_VERSION),))
+        log.info("%s: %d life summaries rewritten for summary version %d in %.1f s", self.path, summaries,
+                 LIFE_SUMMARY_VERSION, time.monotonic() - t0)
 
     def _rebuild_summaries(self) -> int:
         """Every ``life_summaries`` row from the stored events, in one pass (inside a transaction); how many."""
