@@ -53,7 +53,8 @@ WHEEL_KEYS = {"wheel_id", "squeal_events", "resonance_alarms", "max_twist_rad", 
               # unknown is not zero (docs/unknowns.md): each value that can be unknown has its reason
               "squeal_unknown_reason", "damage_known", "damage_this_run_known_part", "damage_unknown_events",
               "damage_unknown_reason", "cumulative_damage_known_part", "cumulative_damage_unknown_events",
-              "cumulative_damage_unknown_reason", "risk_rule", "risk_unknown_reason", "risk"}
+              "cumulative_damage_unknown_reason", "risk_rule", "risk_unknown_reason", "risk",
+              "virtual_sensor_drift"}  # null without a calibration (docs/sensors.md)
 EVENT_KEYS = {"event_id", "kind", "wheel", "channel", "start_ns", "end_ns", "start_s", "end_s", "degraded",
               "provenance", "data", "frequency_hz", "resonant", "twist_amplitude_rad", "damage"}
 INPUT_KEYS = {"issues", "partial", "gaps", "lost_frames", "format", "frames", "error_frames", "crc_errors",
