@@ -24,7 +24,7 @@ from squealguard.cli.options import (
     open_store,
     positive_number,
 )
-from squealguard.cli.replay import risk_text, stop_on_sigterm
+from squealguard.cli.replay import calibration_drift, calibration_drift_line, risk_text, stop_on_sigterm
 from squealguard.detectors.events import jsonable
 from squealguard.errors import UsageError
 from squealguard.service.assembly import (
@@ -270,6 +270,9 @@ def run_monitor(args: argparse.Namespace) -> int:
                 damage = f"damage {state['damage_this_run']:.3g} this run; "
             print(f"wheel {wheel} ({state['wheel_id']}): {damage}"
                   + ("risk unknown (no store)" if risk is None else f"risk {risk_text(risk)}"))
+            drift = calibration_drift_line(wheel, calibration_drift(e.data for e in squeal if e.wheel == wheel))
+            if drift:  # the calibration against this run's hub accelerometer (docs/sensors.md)
+                print(f"  {drift}")
         for problem in report.bus_errors[:5]:
             print(f"bus error: {problem}")
         for failure in result.sink_errors:

@@ -252,6 +252,16 @@ def calibration_drift(events: Iterable[dict[str, Any]]) -> dict[str, Any] | None
             "gain_ratio_range": [min(ratios), max(ratios)] if ratios else None}
 
 
+def calibration_drift_line(wheel: str, drift: dict[str, Any] | None) -> str | None:
+    """The summary's warning when squeal events drifted from the wheel's calibration (None: none did)."""
+    if not drift or not drift["drift_events"]:
+        return None
+    low, high = drift["gain_ratio_range"]
+    return (f"CALIBRATION DRIFT ({wheel}): {drift['drift_events']} of {drift['events_checked']} squeal events show "
+            f"{low:.3g}–{high:.3g}× the calibration's caliper-to-hub transfer, beyond its uncertainty: "
+            f"{drift['calibration']} no longer holds for this wheel; calibrate it again")
+
+
 def _squeal_unknown(result: RunResult, wheel: str) -> str | None:
     """Why the run could not look for squeal on ``wheel`` (no data at all, or none on its squeal channel)."""
     if result.no_data_reason:
@@ -392,12 +402,9 @@ def format_summary(summary: dict) -> str:
         lines.append(f"  HUB–RIM MODE DRIFT: {e['data']['baseline_frequency_hz']:.1f} → "
                      f"{e['data']['frequency_hz']:.1f} Hz ({e['data']['drop_percent']:.1f} % softer): check the spokes")
     for wheel, w in summary["wheels"].items():
-        drift = w.get("virtual_sensor_drift")
-        if drift and drift["drift_events"]:
-            low, high = drift["gain_ratio_range"]
-            lines.append(f"  CALIBRATION DRIFT ({wheel}): {drift['drift_events']} of {drift['events_checked']} squeal "
-                         f"events show {low:.3g}–{high:.3g}× the calibration's caliper-to-hub transfer, beyond its "
-                         f"uncertainty: {drift['calibration']} no longer holds for this wheel; calibrate it again")
+        drift = calibration_drift_line(wheel, w.get("virtual_sensor_drift"))
+        if drift:
+            lines.append(f"  {drift}")
     lines.append("")
     for wheel, w in summary["wheels"].items():
         hub = w["hub_mode"]
