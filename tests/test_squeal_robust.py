@@ -12,7 +12,7 @@ from collections.abc import Callable, Iterator
 
 import numpy as np
 import pytest
-from squealguard.detectors.events import Event
+from squealguard.detectors.events import Event, event_json
 from squealguard.detectors.squeal import SquealDetector, configure
 from squealguard.ingest.blocks import NS_PER_S, SampleBlock
 from squealguard.twin import modal_analysis
@@ -245,3 +245,28 @@ def test_the_full_scale_comes_from_the_wheel_description():
     _, events = run_monitor(config, list(blocks(np.clip(coarse_squeal(), -8.0, 8.0))))
     assert [e.degraded for e in events] == [("clipped",)]
     assert WheelMonitor(wheel_config("front"), ("caliper_accel",)).squeal.full_scale is None
+
+
+# ---------------------------------------------------------------- 5. the vectorised search (issue 15 throughput)
+def test_weak_tones_families_and_squeal_give_the_same_events_whatever_the_block_size():
+    """One search per batch covers single frames, below-band fundamentals and the averaged spectra; batches of
+    any size (blocks of 1024 and 777 samples, one block for everything: a batch of 500 frames) must give the
+    same events and status, bit for bit, and each path must have been used."""
+    rng = np.random.default_rng(5)
+    t = np.arange(int(4 * FS)) / FS
+    x = (rng.standard_normal(t.size) + 0.23 * np.sin(2 * np.pi * 2200.0 * t) * gated(t, 0.5, 3.5)
+         + moan(t, 330.0, {1: 3.0, 2: 2.0, 3: 1.5, 5: 1.0}) + 3.0 * np.sin(2 * np.pi * 3100.0 * t) * gated(t, 2.0, 3.0))
+
+    def run(size: int, **overrides: object) -> tuple[list[dict], dict]:
+        detector = SquealDetector(CHANNEL, configure("bicycle", **overrides))
+        events = [e for block in blocks(x, size=size) for e in detector.feed(block)] + detector.flush()
+        return [event_json(e) for e in events], detector.status
+
+    reference, status = run(BLOCK)
+    for size in (777, x.size):
+        assert run(size) == (reference, status)
+    found = sorted(round(e["data"]["frequency_hz"]) for e in reference if e["end_ns"] is not None)
+    assert found == [2200, 3100]  # the weak tone (the averaged spectrum) and the squeal; no moan harmonic
+    assert status["harmonic_family_peaks"] > 0
+    without_average, _ = run(BLOCK, weak_average_frames=0)
+    assert 2200 not in [round(e["data"]["frequency_hz"]) for e in without_average]
