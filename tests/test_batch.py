@@ -10,6 +10,7 @@ import re
 import shutil
 import subprocess
 import sys
+from contextlib import nullcontext
 from pathlib import Path
 
 import pytest
@@ -371,16 +372,18 @@ def _closed(events: list[dict], kind: str = "squeal") -> list[dict]:
 
 @pytest.fixture(scope="module")
 def windowed(drives, cluster, tmp_path_factory: pytest.TempPathFactory):
+    """drive1 in 4 windows, on the module's cluster as on a scheduler: the windows planned with its workers."""
     path = tmp_path_factory.mktemp("windowed") / "store.db"
     with EventStore(path) as store:
-        result = run_batch([drives["drive1"]], store, client=cluster, timeout_s=TIMEOUT_S, windows=WINDOWS)
+        result = run_batch([drives["drive1"]], store, connect=lambda tasks: nullcontext((cluster, "scheduler", None)),
+                           timeout_s=TIMEOUT_S, windows=WINDOWS)
     return path, result
 
 
 def test_a_windowed_drive_gives_the_events_of_the_whole_drive(windowed, serial, drives) -> None:
     path, result = windowed
     (outcome,) = result.outcomes
-    assert (outcome.outcome, outcome.windows, outcome.detail) == ("complete", 4, None)
+    assert (outcome.outcome, outcome.windows, outcome.detail, result.mode) == ("complete", 4, None, "scheduler")
     assert any("time windows" in n for n in result.notes)
     whole = next(o for o in serial[1].outcomes if o.path == str(drives["drive1"]))
     a, b = _closed(whole.events), _closed(outcome.events)
