@@ -39,17 +39,17 @@ examples:
   squealguard batch drives/ --scheduler-file /shared/scheduler.json
   squealguard batch drives/ --serial --json       one after the other, every outcome and event as JSON
 
-Each recording is replayed as one task (a long MCAP recording on Dask: several time windows, see
---window-seconds) (a LocalCluster on 127.0.0.1 by default, the scheduler of
+Each recording is replayed as one task (a LocalCluster on 127.0.0.1 by default, the scheduler of
 --scheduler, --scheduler-file or ${SCHEDULER_ENV}; this process with --serial, --workers 1, one recording
-to replay, or without the dask extra). Only this
+to replay, or without the dask extra); on Dask, a long MCAP recording that would end the batch alone is
+one task per time window (--window-seconds), merged into one recording. Only this
 process writes the event store, in the order of the recordings' paths. A rerun skips recordings already
-in the store (complete, or partial because the file is damaged), unless their run read no data;
---force replays them. Workers of a remote
+in the store (complete, or partial because the file is damaged), unless their run read no data or a time
+window of it failed; --force replays them. Workers of a remote
 scheduler need the recordings at the same absolute paths.
 exit codes: 0 all complete, 1 a recording was partial or failed (the others are stored), or its damage or
 risk is unknown (no wheel geometry, no data: docs/unknowns.md), 2 usage error.
-Documentation: docs/fleet.md"""
+Documentation: docs/fleet.md, docs/batch.md"""
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
