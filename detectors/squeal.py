@@ -56,8 +56,6 @@ log = logging.getLogger(__name__)
 MAX_FFT_LENGTH = 1 << 22
 #: Reductions without ndarray.max's Python wrapper (a block's check costs two of them).
 _MAXIMUM, _MINIMUM = np.maximum.reduce, np.minimum.reduce
-#: No masked runs of bad samples in a block.
-_NO_RUNS = np.empty((0, 2), dtype=np.int64)
 
 
 @dataclass(frozen=True)
@@ -315,7 +313,11 @@ class SquealDetector:
             self.nan_samples += int(bad.sum())
             return events + self._feed_with_nans(item, samples, bad)
         self._trailing_bad = 0
-        return events + self._feed_piece(item, samples, 0, samples.size, _NO_RUNS)
+        if not samples.size:
+            return events
+        if self._filled == self._head and self._consumed == 0 and self._next_frame == 0:
+            self._segment_t0_ns = item.sample_time_ns(0)
+        return events + self._append(samples)  # _feed_piece's common case (whole block, nothing masked)
 
     def _rate_problem(self, rate: float) -> str | None:
         """Why the detector cannot run at ``rate`` (None: it can).
@@ -806,6 +808,8 @@ class SquealDetector:
         """Keep the strongest in-band peaks that are not harmonics (aliased too) of a stronger kept peak
         nor members of a harmonic family whose fundamental lies below the band (moan, groan)."""
         band_low = self.config.band_hz[0]
+        if len(peaks) == 1 and peaks[0][0] >= band_low:
+            return [peaks[0]]  # the usual frame: one tone, nothing to drop
         if peaks[0][0] < band_low or len(peaks) > 1:  # sorted by frequency: below-band peaks come first
             below = [p for p in peaks if p[0] < band_low]
             if below:

@@ -8,6 +8,7 @@ flags on clean quantised signals, road ringing counted as twist).
 from __future__ import annotations
 
 import json
+import math
 from collections.abc import Callable, Iterator
 
 import numpy as np
@@ -248,10 +249,27 @@ def test_the_full_scale_comes_from_the_wheel_description():
 
 
 # ---------------------------------------------------------------- 5. the vectorised search (issue 15 throughput)
+def assert_same(got: object, want: object, where: str = "") -> None:
+    """Equal structure, keys, texts and integers; floats equal to 1e-12 relative."""
+    if isinstance(want, float) and isinstance(got, float):
+        assert math.isclose(got, want, rel_tol=1e-12, abs_tol=1e-300), f"{where}: {got!r} != {want!r}"
+    elif isinstance(want, dict) and isinstance(got, dict):
+        assert got.keys() == want.keys(), where
+        for key in want:
+            assert_same(got[key], want[key], f"{where}.{key}")
+    elif isinstance(want, (list, tuple)) and isinstance(got, (list, tuple)):
+        assert len(got) == len(want), where
+        for i, (a, b) in enumerate(zip(got, want, strict=True)):
+            assert_same(a, b, f"{where}[{i}]")
+    else:
+        assert got == want, f"{where}: {got!r} != {want!r}"
+
+
 def test_weak_tones_families_and_squeal_give_the_same_events_whatever_the_block_size():
     """One search per batch covers single frames, below-band fundamentals and the averaged spectra; batches of
     any size (blocks of 1024 and 777 samples, one block for everything: a batch of 500 frames) must give the
-    same events and status, bit for bit, and each path must have been used."""
+    same events and status (every key, text and count exactly; floats to 1e-12 relative, since a sum's last bits
+    follow its length), and each path must have been used."""
     rng = np.random.default_rng(5)
     t = np.arange(int(4 * FS)) / FS
     x = (rng.standard_normal(t.size) + 0.23 * np.sin(2 * np.pi * 2200.0 * t) * gated(t, 0.5, 3.5)
@@ -264,7 +282,7 @@ def test_weak_tones_families_and_squeal_give_the_same_events_whatever_the_block_
 
     reference, status = run(BLOCK)
     for size in (777, x.size):
-        assert run(size) == (reference, status)
+        assert_same(run(size), (reference, status))
     found = sorted(round(e["data"]["frequency_hz"]) for e in reference if e["end_ns"] is not None)
     assert found == [2200, 3100]  # the weak tone (the averaged spectrum) and the squeal; no moan harmonic
     assert status["harmonic_family_peaks"] > 0

@@ -280,7 +280,10 @@ def collect(store: EventStore, selection: Selection) -> ReportData:
     open_squeal = sum(1 for e in events if e["kind"] == "squeal" and e["end_ns"] is None)
     wheel_ids = sorted({e["wheel_id"] for e in squeal if e["wheel_id"]} | {s["wheel_id"] for s in stats
                                                                            if s["wheel_id"]})
-    life = {w: [e for e in store.events(wheel_id=w, kind="squeal", tracks=False) if e["end_ns"] is not None]
+    # a wheel's whole-store report has its life in hand already (every recording's events of the wheel)
+    whole_wheel = selection.wheel and not selection.vehicle and not selection.campaign
+    life = {w: squeal if whole_wheel and w == selection.wheel else
+            [e for e in store.events(wheel_id=w, kind="squeal", tracks=False) if e["end_ns"] is not None]
             for w in wheel_ids}
     risk = {w: wheel_risk(store, w) for w in wheel_ids}
     applications = store.brake_applications()
