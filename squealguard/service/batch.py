@@ -452,17 +452,8 @@ def merge_sketches(sketches: Iterable[dict[str, Any] | None]) -> dict[str, Any] 
     coarsest step among them, coarsened as the whole run's would be (the same instants and values)."""
     from squealguard.service.identity import SampleSketch
 
-    parts = [s for s in sketches if s]
-    if not parts:
-        return None
-    merged = SampleSketch(step_ns=max(int(s["step_ns"]) for s in parts))
-    for sketch in parts:
-        for channel, points in sketch["channels"].items():
-            target = merged.points.setdefault(channel, {})
-            target.update({int(t): v for t, v in points if int(t) % merged.step_ns == 0})
-    while any(len(p) > merged.max_points for p in merged.points.values()):
-        merged._coarser()
-    return merged.to_dict()
+    merged = SampleSketch.merged(sketches)
+    return merged.to_dict() if merged is not None else None
 
 
 def _same_squeal(a: Event, b: Event) -> bool:

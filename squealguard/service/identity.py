@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import hashlib
 import math
-from collections.abc import Iterator, Mapping
+from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -68,9 +68,26 @@ class SampleSketch:
                     points[t] = value
             t += self.step_ns
         if len(points) > self.max_points:
-            self._coarser()
+            self.coarsen()
 
-    def _coarser(self) -> None:
+    @classmethod
+    def merged(cls, sketches: Iterable[Mapping[str, Any] | None]) -> SampleSketch | None:
+        """One recording's sketch from its windows' (``to_dict``): their points on the coarsest step among
+        them, coarsened as the whole run's would be (the same instants and values); None without any."""
+        parts = [s for s in sketches if s]
+        if not parts:
+            return None
+        merged = cls(step_ns=max(int(s["step_ns"]) for s in parts))
+        for sketch in parts:
+            for channel, points in sketch["channels"].items():
+                target = merged.points.setdefault(channel, {})
+                target.update({int(t): v for t, v in points if int(t) % merged.step_ns == 0})
+        while any(len(p) > merged.max_points for p in merged.points.values()):
+            merged.coarsen()
+        return merged
+
+    def coarsen(self) -> None:
+        """Halve the resolution: double the step and keep the points on it."""
         self.step_ns *= 2
         for channel, points in self.points.items():
             self.points[channel] = {t: v for t, v in points.items() if t % self.step_ns == 0}
