@@ -28,6 +28,7 @@ and when the event closes:
 
 from __future__ import annotations
 
+import functools
 import logging
 import math
 from collections import Counter, deque
@@ -218,6 +219,27 @@ def robust_peak(values: np.ndarray, half: int = TREND_HALF_BINS) -> float:
     return max(best, 0.0) if np.all(a >= 0) else best
 
 
+@functools.lru_cache(maxsize=4)
+def _line_basis(n: int, rate: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The Hann window of ``n`` samples, and the bins of its 4× zero-padded transform near the tone: their
+    offsets (Hz), which are the tone's (within ±LINE_HALF_WIDTH_HZ) and the matrix whose product with frames
+    gives their windowed spectra at those bins. Only these bins are used, so one matrix product per chunk of
+    frames replaces the whole transform (the same every event at a rate, hence cached)."""
+    window = np.hanning(n + 1)[:-1]
+    size = next_fast_len(4 * n)  # 4× zero padding: the tone's peak is found within a quarter bin
+    k = np.arange(size)
+    k = np.where(k < size - size // 2, k, k - size)  # signed bin numbers
+    offset = np.abs(k * (rate / size))
+    k = k[(offset <= LINE_HALF_WIDTH_HZ) | ((offset >= LINE_NOISE_HZ[0]) & (offset <= LINE_NOISE_HZ[1]))]
+    signed = k * (rate / size)
+    line = np.abs(signed) <= LINE_HALF_WIDTH_HZ
+    # exp(-2πi k m / size), k m mod size in exact integers (phases within one turn)
+    basis = window[:, None] * np.exp((-2j * np.pi / size) * (np.outer(np.arange(n), k) % size))
+    for a in (window, signed, line, basis):
+        a.flags.writeable = False
+    return window, signed, line, basis
+
+
 def line_amplitudes(samples: np.ndarray, rate: float, t0_s: float, track_hz: np.ndarray,
                     window_s: float = LINE_WINDOW_S, step_s: float = PREDICTION_BIN_S,
                     ringing: tuple[float, float] | None = None,
@@ -245,18 +267,14 @@ def line_amplitudes(samples: np.ndarray, rate: float, t0_s: float, track_hz: np.
     order = np.argsort(track_hz[:, 0])
     f = np.interp(t, track_hz[order, 0], track_hz[order, 1])
     z = (x - x.mean()) * np.exp(-2j * np.pi * np.cumsum(f) / rate)
-    window = np.hanning(n + 1)[:-1]
-    size = next_fast_len(4 * n)  # 4× zero padding: the tone's peak is found within a quarter bin
-    offset = np.abs(np.fft.fftfreq(size, 1.0 / rate))
-    line = offset <= LINE_HALF_WIDTH_HZ
-    beside = (offset >= LINE_NOISE_HZ[0]) & (offset <= LINE_NOISE_HZ[1])
+    window, signed, line, basis = _line_basis(n, rate)
+    beside = ~line
     centres = np.arange(n // 2, x.size - n + n // 2 + 1, max(1, round(step_s * rate)))
-    signed = np.fft.fftfreq(size, 1.0 / rate)
     tone = np.empty(centres.size)
     for first in range(0, centres.size, LINE_CHUNK_BINS):  # a long event in chunks: bounded memory
         chunk = centres[first:first + LINE_CHUNK_BINS]
-        frames = np.stack([z[c - n // 2:c - n // 2 + n] for c in chunk]) * window
-        power = np.abs(np.fft.fft(frames, size, axis=1)) ** 2
+        frames = np.stack([z[c - n // 2:c - n // 2 + n] for c in chunk])
+        power = np.abs(frames @ basis) ** 2
         peak = power[:, line].max(axis=1)
         if ringing is not None and ringing[0] > 0 and ringing[1] > 0:
             f_h, zeta = ringing
