@@ -148,8 +148,8 @@ class BrakeContext:
         for t, v in reversed(self._history[role]):  # queries are about the recent past: stop early
             if t[-1] < start_ns:
                 break
-            if t[0] <= end_ns:
-                parts.append(v[(t >= start_ns) & (t <= end_ns)])
+            if t[0] <= end_ns:  # a block's times ascend: its part by two binary searches, not two masks
+                parts.append(v[t.searchsorted(start_ns, "left"):t.searchsorted(end_ns, "right")])
         return np.concatenate(parts[::-1]) if parts else np.empty(0)
 
     def value_at(self, role: str, time_ns: int) -> float | None:
