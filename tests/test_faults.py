@@ -189,6 +189,15 @@ def test_a_run_stopped_by_an_exception_is_interrupted_not_complete(tmp_path: Pat
         assert squeal and all(e["end_ns"] is None for e in squeal)
 
 
+def test_a_run_without_a_store_stopped_by_an_exception_keeps_its_exception() -> None:
+    """Without a store (the accuracy harness, a library user) the run's own error comes out, not a bookkeeping
+    error from saving the statistics on the way out."""
+    pipeline, _ = demo_pipeline(None)
+    pipeline.source = BreakingSource(pipeline.source, after_s=2.0)
+    with pytest.raises(ValueError, match="NaN"):
+        pipeline.run()
+
+
 def test_a_locked_store_at_the_command_line_is_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     path = tmp_path / "events.db"
     EventStore(path).close()

@@ -352,8 +352,10 @@ class Pipeline:
         return True
 
     def _refresh_risk(self, monitors: list[WheelMonitor]) -> None:
-        """Write the run's recording stats so far, then each monitor's wheel risk from the store (docs/risk.md)."""
-        assert self.store is not None and self.recording_id is not None
+        """Write the run's recording stats so far, then each monitor's wheel risk from the store (docs/risk.md);
+        nothing without a store (a run that stops early without one keeps its own exception)."""
+        if self.store is None or self.recording_id is None:
+            return
         self.store.write_recording_stats(
             self.recording_id,
             {w: (m.config.wheel_id, len(m.context.applications)) for w, m in self.monitors.items()},
