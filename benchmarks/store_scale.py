@@ -169,11 +169,11 @@ def replicate(path: Path, recordings: int, target: int) -> float:
         db.execute(f"INSERT INTO recordings ({', '.join(columns)}) SELECT {select} FROM recordings WHERE {chosen}",
                    args)
         db.execute(f"INSERT INTO events (event_id, recording_id, kind, wheel, wheel_id, start_ns, end_ns, resonant, "
-                   f"damage, payload) SELECT event_id || '-{k}', {rec_id}, kind, wheel, wheel_id, start_ns + ?, "
-                   "end_ns + ?, resonant, damage, json_set(payload, '$.event_id', event_id || '-" + str(k) + "', "
+                   f"damage, payload) SELECT event_id || '-{offset}', {rec_id}, kind, wheel, wheel_id, start_ns + ?, "
+                   "end_ns + ?, resonant, damage, json_set(payload, '$.event_id', event_id || '-" + str(offset) + "', "
                    "'$.start_ns', start_ns + ?, '$.end_ns', end_ns + ?) FROM events WHERE " + chosen,
                    (offset, shift, shift, shift, shift))
-        db.execute(f"INSERT INTO event_tracks (event_id, tracks) SELECT t.event_id || '-{k}', t.tracks FROM "
+        db.execute(f"INSERT INTO event_tracks (event_id, tracks) SELECT t.event_id || '-{offset}', t.tracks FROM "
                    f"event_tracks t JOIN events e ON e.event_id = t.event_id WHERE {chosen}")
         db.execute(f"INSERT INTO life_summaries (recording_id, wheel_id, events, squeal_events, damage, "
                    f"unknown_damage_events, life) SELECT {rec_id}, wheel_id, events, squeal_events, damage, "
@@ -369,7 +369,9 @@ def main() -> int:
                 filler.path = path
                 if path.exists():
                     filler.recordings = filler.stored_recordings()
-            if args.replicate and rows and filler.recordings < size // EVENTS_PER_RECORDING:
+            # copies keep the vehicles of what they copy: only a store that has every vehicle is replicated (so
+            # each wheel keeps 1 % of the events at every size), a smaller one is filled through the API
+            if (args.replicate and rows and VEHICLES <= filler.recordings < size // EVENTS_PER_RECORDING):
                 fill_s = replicate(filler.path, filler.recordings, size // EVENTS_PER_RECORDING)
                 filler.recordings = filler.stored_recordings()
             else:
