@@ -50,6 +50,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
     configure_calibrate(sub)
 
 
+#: What ``wheel show`` reads of each squeal event's data.
+HISTORY_DATA_KEYS = ("frequency_hz", "resonant", "damage", "damage_by_sn_curve", "damage_unknown_reason")
+
+
 def _sn_range(data: dict[str, Any]) -> list[float] | None:
     values = [v for v in (data.get("damage_by_sn_curve") or {}).values() if v is not None]
     return [min(values), max(values)] if values else None
@@ -60,8 +64,10 @@ def run_wheel_show(args: argparse.Namespace) -> int:
 
     store = open_store(args, create=False)
     try:
-        events = store.events(wheel_id=args.wheel_id, kind="squeal", tracks=False)
-        recordings = {rid: store.recording(rid) for rid in dict.fromkeys(e["recording_id"] for e in events)}
+        # only the fields shown (SQLite takes them out of each payload), the recordings in one query
+        events = store.events(wheel_id=args.wheel_id, kind="squeal", tracks=False, data_keys=HISTORY_DATA_KEYS)
+        used = {e["recording_id"] for e in events}
+        recordings = {r.recording_id: r for r in store.recordings() if r.recording_id in used}
         risk = wheel_risk(store, args.wheel_id) if events else None
         known = "" if events else ", ".join(w for w, _, _ in store.wheels()) or "none"
         store_path = str(store.path)
@@ -94,8 +100,12 @@ def run_wheel_show(args: argparse.Namespace) -> int:
     for line in risk_lines(risk):
         print(f"  {line}")
     print(f"{'time (UTC)':<20} {'f Hz':>7} {'res':>4} {'damage':>9} {'S–N range':>17} {'cumulative':>10}  recording")
+    names: dict[str | None, str] = {}
     for h in history:
         when = _utc(h["start_ns"])
+        name = names.get(h["recording"])
+        if name is None:
+            name = names[h["recording"]] = Path(h["recording"] or "?").name
         status = "" if h["recording_status"] == "complete" else f" ({h['recording_status']})"
         status += " (stored payload damaged)" if h["payload_damaged"] else ""
         sn = h["damage_sn_range"]
@@ -103,7 +113,7 @@ def run_wheel_show(args: argparse.Namespace) -> int:
         damage = fmt(h["damage"], "9.2e") if h["damage"] is not None or h["end_ns"] is None else "unknown"
         print(f"{when:<20} {fmt(h['frequency_hz'], '7.1f'):>7} {'yes' if h['resonant'] else '':>4} "
               f"{damage:>9} {sn_text:>17} {fmt(h['cumulative_damage'], '10.4g'):>10}  "
-              f"{Path(h['recording'] or '?').name}{status}")
+              f"{name}{status}")
     return 0
 
 
