@@ -1222,7 +1222,9 @@ class EventStore:
         if keys and self._json_functions():  # one parse in SQLite: a JSON array of the values (two paths at least)
             paths = ", ".join(f"'$.data.{key}'" for key in (keys * 2 if len(keys) == 1 else keys) if _plain_key(key))
             if len(paths.split(", ")) >= 2 and all(_plain_key(k) for k in keys):
-                payload = ("CASE WHEN json_valid(e.payload) THEN json_array(NULL, json_extract(e.payload, "
+                # a payload that is not an event object (damaged) is given whole, for _event_of to mark
+                payload = ("CASE WHEN json_valid(e.payload) AND json_type(e.payload, '$.data') = 'object' "
+                           "THEN json_array(NULL, json_extract(e.payload, "
                            f"{paths})) ELSE e.payload END")
         track_column = "t.tracks" if tracks else "NULL"
         join = " LEFT JOIN event_tracks t ON t.event_id = e.event_id" if tracks else ""
