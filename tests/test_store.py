@@ -380,3 +380,36 @@ def test_summaries_of_another_summary_version_are_rewritten_once_when_opened(tmp
     assert db.execute("SELECT DISTINCT json_extract(life, '$.v') FROM life_summaries").fetchall() == [
         (LIFE_SUMMARY_VERSION,)]
     db.close()
+
+
+def test_merged_life_summaries_sum_exactly_in_any_order() -> None:
+    """A wheel's life merged from many recordings' summaries (concatenated partials) gives bit for bit the
+    correctly rounded sum over every event, in any merge order; counting an event after merging stays exact."""
+    import math
+    import random
+
+    from squealguard.service.life_summary import LifeSummary
+
+    rng = random.Random(7)
+    recordings = []
+    every: list[float] = []
+    for r in range(300):
+        summary = LifeSummary()
+        for k in range(5):
+            damage = rng.choice([1e-3, 1e-19, 3.3e-11, 1.0]) * rng.random()
+            every.append(damage)
+            summary.add_event({"end_ns": 2, "start_ns": 1, "recording_id": f"r{r}", "event_id": f"{r}-{k}",
+                               "data": {"damage": damage, "damage_by_sn_curve": {"nominal": damage}}})
+        recordings.append(summary)
+    totals = set()
+    for _ in range(3):
+        rng.shuffle(recordings)
+        life = LifeSummary()
+        for summary in recordings:
+            life.merge(summary)
+        totals.add((life.damage_known, math.fsum(life.curve_partials["nominal"]), life.known_events))
+    assert totals == {(math.fsum(every), math.fsum(every), len(every))}
+    life.add_event({"end_ns": 2, "start_ns": 1, "recording_id": "x", "event_id": "x", "data": {"damage": 1e-17}})
+    assert life.damage_known == math.fsum([*every, 1e-17])
+    stored = life.to_json()["damage"]  # non-overlapping again: few partials, the same sum
+    assert len(stored) < 50 and math.fsum(stored) == life.damage_known

@@ -123,6 +123,7 @@ class LifeSummary:
     unknown: dict[str, list[Any]] = field(default_factory=dict)
     recordings: set[str] = field(default_factory=set)
     twist_sources: dict[str, int] = field(default_factory=dict)
+    _merged: bool = field(default=False, repr=False, compare=False)  # partials concatenated by merge()
 
     @property
     def damage_known(self) -> float:
@@ -139,6 +140,8 @@ class LifeSummary:
 
     def add_event(self, event: Mapping[str, Any]) -> None:
         """Count one squeal event (a dictionary of ``EventStore.events``/``risk_events``)."""
+        if self._merged:  # add_exact needs non-overlapping partials
+            self._normalise()
         if event.get("end_ns") is None:
             self.open_events += 1
             return
@@ -172,20 +175,22 @@ class LifeSummary:
                 add_exact(self.curve_partials.setdefault(name, []), float(value))
 
     def merge(self, other: LifeSummary) -> None:
-        """Add ``other`` (another recording's summary of the same wheel) to this one, exactly."""
+        """Add ``other`` (another recording's summary of the same wheel) to this one, exactly.
+
+        The partials are concatenated, not re-added one by one (a wheel list merges tens of thousands): a
+        concatenation holds the same exact sum, and ``math.fsum``, which every reader uses, rounds that sum
+        correctly whatever the lists look like. A later :meth:`add_event` first makes them non-overlapping again.
+        """
         self.closed_events += other.closed_events
         self.open_events += other.open_events
         self.known_events += other.known_events
-        for value in other.damage_partials:
-            add_exact(self.damage_partials, value)
-        for value in other.squeal_s_partials:
-            add_exact(self.squeal_s_partials, value)
+        self.damage_partials.extend(other.damage_partials)
+        self.squeal_s_partials.extend(other.squeal_s_partials)
         self.without_curves += other.without_curves
         for name, count in other.curve_events.items():
             self.curve_events[name] = self.curve_events.get(name, 0) + count
-            partials = self.curve_partials.setdefault(name, [])
-            for value in other.curve_partials.get(name, ()):
-                add_exact(partials, value)
+            self.curve_partials.setdefault(name, []).extend(other.curve_partials.get(name, ()))
+        self._merged = True
         for reason, (count, *key) in other.unknown.items():
             first = self.unknown.get(reason)
             if first is None:
@@ -198,8 +203,17 @@ class LifeSummary:
         for source, count in other.twist_sources.items():
             self.twist_sources[source] = self.twist_sources.get(source, 0) + count
 
+    def _normalise(self) -> None:
+        """Each sum's partials made non-overlapping again (the same exact sums) after merges."""
+        self.damage_partials = exact_sum(self.damage_partials)
+        self.squeal_s_partials = exact_sum(self.squeal_s_partials)
+        self.curve_partials = {name: exact_sum(p) for name, p in self.curve_partials.items()}
+        self._merged = False
+
     def to_json(self) -> dict[str, Any]:
         """As stored (``life_summaries.life``, JSON); the recordings are the row's own, not stored."""
+        if self._merged:
+            self._normalise()
         return {"v": LIFE_SUMMARY_VERSION, "closed": self.closed_events, "open": self.open_events,
                 "known": self.known_events, "damage": self.damage_partials, "squeal_s": self.squeal_s_partials,
                 "without_curves": self.without_curves, "curve_events": self.curve_events,
