@@ -234,7 +234,7 @@ class ReportData:
     store_path: str
     recordings: dict[str, Any]  # recording id → RecordingRow
     stats: list[dict[str, Any]]
-    events: list[dict[str, Any]]
+    events: list[dict[str, Any]]  # the selection's squeal events, open and closed
     squeal: list[dict[str, Any]]
     open_squeal: int
     wheel_life: dict[str, list[dict[str, Any]]]  # wheel id → every stored closed squeal event of it
@@ -251,14 +251,17 @@ class ReportData:
 def collect(store: EventStore, selection: Selection) -> ReportData:
     """Read what the report needs; a selection that matches nothing is a usage error."""
     every = store.recordings()
-    stats = store.recording_stats()
+    stats = store.recording_stats(wheel_id=selection.wheel)  # a wheel's: only its rows read
     if selection.vehicle:
         recordings = {r.recording_id: r for r in every if r.vehicle == selection.vehicle}
     elif selection.campaign:
         recordings = {r.recording_id: r for r in every if selection.campaign in r.path}
     else:
         recordings = {r.recording_id: r for r in every}
-    events = [e for e in store.events(wheel_id=selection.wheel, tracks=False) if e["recording_id"] in recordings]
+    # squeal events only: the report shows nothing of the other kinds (a wheel's hub-mode events are two
+    # thirds of its rows, and parsing them was most of a large store's report time)
+    events = [e for e in store.events(wheel_id=selection.wheel, kind="squeal", tracks=False)
+              if e["recording_id"] in recordings]
     if selection.wheel:
         stats = [s for s in stats if s["wheel_id"] == selection.wheel]
         used = {e["recording_id"] for e in events} | {s["recording_id"] for s in stats}
