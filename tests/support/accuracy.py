@@ -47,6 +47,7 @@ from typing import Any
 import numpy as np
 import rainflow
 from numpy.typing import NDArray
+from scipy import stats
 from squealguard.ingest.blocks import NS_PER_S
 from squealguard.ingest.source import open_source
 from squealguard.twin.fatigue import SNCurve
@@ -641,7 +642,10 @@ FAMILIES: dict[str, tuple[FamilyDrive, ...]] = {
 
 @dataclass
 class HubModeScore:
-    """The latest hub–rim mode estimate of a drive against the truth (None: no estimate)."""
+    """A drive's hub–rim mode estimate against the truth (None: no estimate): what the monitor uses at the end of
+    the drive, the last ``hub_mode`` event's combined estimate (``reference``, with its ``dof``), else that
+    event's own stretch estimate. Covered: both errors within the reported 95 % interval, t(0.975, dof) × the
+    standard error (``COVERAGE_SIGMAS`` × without a dof)."""
 
     drive: str
     truth_frequency_hz: float
@@ -669,8 +673,10 @@ class HubModeScore:
         sf, sz = self._get("frequency_std_hz"), self._get("damping_ratio_std")
         if None in (f, zeta, sf, sz):
             return False
-        return (abs(f - self.truth_frequency_hz) <= COVERAGE_SIGMAS * sf  # type: ignore[operator]
-                and abs(zeta - self.truth_damping_ratio) <= COVERAGE_SIGMAS * sz)  # type: ignore[operator]
+        dof = self._get("dof")
+        sigmas = float(stats.t.ppf(0.975, dof)) if dof is not None and dof >= 1 else COVERAGE_SIGMAS
+        return (abs(f - self.truth_frequency_hz) <= sigmas * sf  # type: ignore[operator]
+                and abs(zeta - self.truth_damping_ratio) <= sigmas * sz)  # type: ignore[operator]
 
 
 @dataclass
@@ -763,6 +769,12 @@ class FamilyResult:
         return "\n".join(lines)
 
 
+def _drive_estimate(data: dict[str, Any]) -> dict[str, Any]:
+    """The hub–rim mode estimate the monitor holds after this event: the combined one when it is in use."""
+    reference = data.get("reference")
+    return dict(reference) if reference and reference.get("used") else dict(data)
+
+
 def score_family(name: str, drives: Sequence[FamilyDrive] | None = None, progress: Any = None) -> FamilyResult:
     """Simulate and score one family (its own seeds and scenario rates)."""
     result = FamilyResult(name, Summary())
@@ -778,7 +790,7 @@ def score_family(name: str, drives: Sequence[FamilyDrive] | None = None, progres
                 result.hub_modes.append(HubModeScore(
                     drive.name, drive.truth["hub_mode"]["frequency_hz"], drive.truth["hub_mode"]["damping_ratio"],
                     second["frequency_hz"] if second else None,
-                    dict(hub_events[-1].data) if hub_events else None))
+                    _drive_estimate(hub_events[-1].data) if hub_events else None))
             drive.path.unlink(missing_ok=True)
             if progress is not None:
                 progress(score)
