@@ -56,6 +56,10 @@ log = logging.getLogger(__name__)
 MAX_FFT_LENGTH = 1 << 22
 #: Reductions without ndarray.max's Python wrapper (a block's check costs two of them).
 _MAXIMUM, _MINIMUM = np.maximum.reduce, np.minimum.reduce
+#: A block whose sum of squares is at most this holds no sample beyond MAX_SAMPLE_MAGNITUDE, nor NaN, nor infinity
+#: (a millionth below it: the sum's rounding cannot let a sample beyond it through). numpy.vdot, not numpy.dot:
+#: the sum of absurd samples' squares overflows, and numpy.dot warns of that (numpy 2).
+_DOT, _MAX_SQUARED = np.vdot, (MAX_SAMPLE_MAGNITUDE * (1 - 1e-6)) ** 2
 
 
 @dataclass(frozen=True)
@@ -306,9 +310,10 @@ class SquealDetector:
             offset = self._consumed + self._filled - self._head
             self._clipped.append((offset, offset + item.n_samples))
         samples = np.asarray(item.samples, dtype=float)
-        # NaN, infinite or absurd samples fail one of these comparisons (NaN propagates through max and min)
-        if samples.size and not (_MAXIMUM(samples) <= MAX_SAMPLE_MAGNITUDE
-                                 and _MINIMUM(samples) >= -MAX_SAMPLE_MAGNITUDE):
+        # NaN, infinite or absurd samples fail one of these comparisons (NaN propagates through max and min); the
+        # usual block passes the first test, one pass: no sample is larger than the root of the sum of squares
+        if samples.size and not _DOT(samples, samples) <= _MAX_SQUARED and not (
+                _MAXIMUM(samples) <= MAX_SAMPLE_MAGNITUDE and _MINIMUM(samples) >= -MAX_SAMPLE_MAGNITUDE):
             bad = ~np.isfinite(samples) | (np.abs(samples) > MAX_SAMPLE_MAGNITUDE)
             self.nan_samples += int(bad.sum())
             return events + self._feed_with_nans(item, samples, bad)
@@ -564,9 +569,10 @@ class SquealDetector:
         if not by_frame and not self._tracks and not self._dormant and not self._bad:
             self._skip_run = 0
             return events  # nothing sounds and nothing is open: no state to update
+        hop, n, t0_ns, rate = self._hop, self._n, self._segment_t0_ns, self._rate
         for r in range(count):
-            index = first_index + r * self._hop
-            if self._bad and self._is_masked(index, index + self._n):
+            index = first_index + r * hop
+            if self._bad and self._is_masked(index, index + n):
                 # no information in this frame: the tracks hold their state, and are marked; bad samples
                 # that keep coming (more than one glitch's worth of frames) end them, never bridged
                 self.frames_skipped += 1
@@ -580,8 +586,8 @@ class SquealDetector:
             peaks = by_frame.get(r)
             if peaks is None and not self._tracks and not self._dormant:
                 continue  # nothing sounds and nothing is open: no state to update
-            t_ns = self._segment_t0_ns + round((index + self._n / 2) * NS_PER_S / self._rate)
-            clipped = bool(self._clipped) and self._is_clipped(index, index + self._n)
+            t_ns = t0_ns + round((index + n / 2) * NS_PER_S / rate)
+            clipped = bool(self._clipped) and self._is_clipped(index, index + n)
             events += self._update_tracks(t_ns, self._drop_harmonics(peaks) if peaks else [], clipped)
         return events
 
@@ -744,14 +750,18 @@ class SquealDetector:
         if self._candidate.shape[0] < spectra.shape[0]:
             self._candidate = np.zeros((spectra.shape[0], width), dtype=bool)  # False outside [lo, hi) for good
         flags = self._candidate[:spectra.shape[0]]
-        candidate = flags[:, lo:hi]
-        middle = spectra[:, lo:hi]
-        np.greater_equal(middle, self._level_floor, out=candidate)  # most bins of most frames fail this
-        candidate &= middle > spectra[:, lo - 1:hi - 1]
-        candidate &= middle >= spectra[:, lo + 1:hi + 1]
+        np.greater_equal(spectra[:, lo:hi], self._level_floor, out=flags[:, lo:hi])  # most bins fail this
         if spectra.shape[0] > frames:
-            candidate[frames:, band_lo - lo:] &= above
-        at = np.flatnonzero(flags)  # flat indices into the spectra
+            flags[frames:, band_lo:hi] &= above
+        at = flags.reshape(-1).nonzero()[0]  # flat indices into the spectra
+        if not at.size:
+            return None
+        # a local maximum: above its lower, not below its upper neighbour (tested at the few bins above the floor)
+        flat = spectra.reshape(-1)
+        peak = flat[at]
+        keep = peak > flat[at - 1]
+        keep &= peak >= flat[at + 1]
+        at = at[keep]
         if not at.size:
             return None
         # the neighbourhood of every candidate in one gather (rows of a strided view: windows of 2w + 1 bins):
@@ -781,28 +791,28 @@ class SquealDetector:
         # thresholds on linear powers first; logarithms only for the peaks that pass
         keep = peak3 >= threshold
         keep &= lobe >= self._level_lobe_power
-        keep = np.flatnonzero(keep)
+        keep = keep.nonzero()[0]
         if not keep.size:
             return None
         at, values, near = at[keep], values[keep], around[keep, w - 1:w + 2]
         background, peak3, lobe = values[:, 0], values[:, 1], values[:, 2]
-        out = np.empty((4, keep.size))  # frequencies, levels dB, prominences dB, peak powers
         with np.errstate(divide="ignore", invalid="ignore"):
-            logs = np.log(near)
-            l_m, l_0, l_p = logs[:, 0], logs[:, 1], logs[:, 2]
-            denominator = l_m - 2 * l_0 + l_p
-            curved = denominator < 0
-            delta = np.where(curved, 0.5 * (l_m - l_p) / np.where(curved, denominator, -1.0), 0.0)
+            logs = np.log(near).tolist()
             background *= 3
-            np.log10(np.divide(peak3, background, out=peak3), out=out[2])
+            prominence = np.log10(np.divide(peak3, background, out=peak3)).tolist()
             lobe *= self._scale / 2.0
-            np.log10(lobe, out=out[1])
-        out[1:3] *= 10
-        np.add(at % width + self._pad_lo, delta, out=out[0])
-        out[0] *= self._df
-        out[3] = near[:, 1]
-        frequency, level_db, prominence_db, peak = out.tolist()
-        return at.tolist(), frequency, level_db, prominence_db, peak
+            level = np.log10(lobe).tolist()
+        # the few survivors' arithmetic in Python (the same IEEE operations in the same order as numpy's: no
+        # numpy call per step); the interpolated frequency: the vertex of the parabola through the log powers
+        at = at.tolist()
+        pad_lo, df = self._pad_lo, self._df
+        frequency = []
+        for index, (l_m, l_0, l_p) in zip(at, logs, strict=True):
+            denominator = l_m - 2 * l_0 + l_p
+            delta = 0.5 * (l_m - l_p) / denominator if denominator < 0 else 0.0
+            frequency.append((index % width + pad_lo + delta) * df)
+        peak = near[:, 1].tolist()
+        return at, frequency, [10 * x for x in level], [10 * x for x in prominence], peak
 
     def _drop_harmonics(self, peaks: list[tuple[float, float, float, float]]) -> list:
         """Keep the strongest in-band peaks that are not harmonics (aliased too) of a stronger kept peak
@@ -885,15 +895,18 @@ class SquealDetector:
             return self._expire_dormant(t_ns)  # only ended events waiting for their merge gap
         events: list[Event] = []
         free = list(peaks)
-        for track in sorted(self._tracks, key=lambda tr: -tr.levels_db[-1]):
+        tracks = self._tracks
+        for track in sorted(tracks, key=lambda tr: -tr.levels_db[-1]) if len(tracks) > 1 else tracks:
             best = None
+            frequency = track.freqs_hz[-1]
+            tolerance = self._tolerance(frequency)
             for peak in free:
                 if len(peak) > 4 and not track.weak:
                     # the averaged spectrum holds a tone for weak_average_frames after it ended: a tone found in
                     # single frames ends where they lose it (a squeal fading out comes back through the merge)
                     continue
-                distance = abs(peak[0] - track.frequency_hz)
-                if distance <= self._tolerance(track.frequency_hz) and (best is None or distance < best[0]):
+                distance = abs(peak[0] - frequency)
+                if distance <= tolerance and (best is None or distance < best[0]):
                     best = (distance, peak)
             if best is None:
                 track.missed += 1
@@ -926,7 +939,7 @@ class SquealDetector:
                 events += announced
             remaining.append(track)
         self._tracks = remaining
-        return events + self._expire_dormant(t_ns)
+        return events + self._expire_dormant(t_ns) if self._dormant else events
 
     def _same_application(self, a_ns: int, b_ns: int) -> bool:
         if self.context is None or not self.context.has_pressure:

@@ -288,3 +288,25 @@ def test_weak_tones_families_and_squeal_give_the_same_events_whatever_the_block_
     assert status["harmonic_family_peaks"] > 0
     without_average, _ = run(BLOCK, weak_average_frames=0)
     assert 2200 not in [round(e["data"]["frequency_hz"]) for e in without_average]
+
+
+def test_a_blocks_one_pass_sample_check_keeps_exactly_what_the_limit_keeps():
+    """The usual block's check is one sum of squares (numpy.vdot); a block that fails it gets the exact test: samples
+    at the magnitude limit are kept, one just beyond it and ones whose squares overflow are masked (counted as bad
+    samples), whatever the block size, and the check warns of nothing."""
+    import warnings
+
+    from squealguard.detectors.base import MAX_SAMPLE_MAGNITUDE as limit
+
+    x = np.random.default_rng(7).standard_normal(int(2 * FS))
+    x[5000], x[9000] = limit, -limit  # at the limit: kept
+    x[20000], x[30000], x[40000] = np.nextafter(limit, np.inf), -1e200, 1e160  # beyond it: masked
+    for size in (BLOCK, 777, x.size):
+        detector = SquealDetector(CHANNEL, configure("bicycle"))
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            for block in blocks(x, size=size):
+                detector.feed(block)
+            detector.flush()
+        assert detector.nan_samples == 3, size
+        assert detector.frames_skipped > 0
