@@ -151,8 +151,13 @@ def _runs(items: Iterable[SampleBlock | Gap], channel: str) -> list[tuple[int, f
 def aligned_pairs(items: list[SampleBlock | Gap], wheel: str,
                   ) -> tuple[list[tuple[int, np.ndarray, np.ndarray]], float]:
     """Simultaneous (t0_ns, caliper, hub) pieces of ``wheel`` at one rate, and that rate (0: none)."""
-    calipers = _runs(items, f"{wheel}/caliper_accel")
-    hubs = _runs(items, f"{wheel}/hub_accel")
+    return _overlaps(_runs(items, f"{wheel}/caliper_accel"), _runs(items, f"{wheel}/hub_accel"))
+
+
+def _overlaps(calipers: list[tuple[int, float, np.ndarray]], hubs: list[tuple[int, float, np.ndarray]],
+              ) -> tuple[list[tuple[int, np.ndarray, np.ndarray]], float]:
+    """The overlapping stretches (t0_ns, caliper, hub) of two channels' pieces (t0_ns, rate, samples) at one rate,
+    finite and longer than 16 samples, and that rate (0: none)."""
     pairs: list[tuple[int, np.ndarray, np.ndarray]] = []
     rate_used = 0.0
     for c0, c_rate, c in calipers:
@@ -256,22 +261,8 @@ def virtual_hub_pieces(calibration: VirtualSensorCalibration, pieces: list[tuple
 def _simultaneous(caliper: list[tuple[int, float, np.ndarray]], hub: list[tuple[int, float, np.ndarray]],
                   ) -> tuple[list[tuple[np.ndarray, np.ndarray]], float]:
     """The overlapping stretches (caliper, hub) of two channels' pieces at one rate, and that rate (0: none)."""
-    pairs: list[tuple[np.ndarray, np.ndarray]] = []
-    rate_used = 0.0
-    for c0, c_rate, c in caliper:
-        for h0, h_rate, h in hub:
-            if c_rate != h_rate or (rate_used and c_rate != rate_used):
-                continue
-            start = max(c0, h0)
-            i = round((start - c0) * c_rate / NS_PER_S)
-            j = round((start - h0) * h_rate / NS_PER_S)
-            n = min(c.size - i, h.size - j)
-            if n > 16:
-                x, y = c[i:i + n], h[j:j + n]
-                if np.all(np.isfinite(x)) and np.all(np.isfinite(y)):
-                    pairs.append((x, y))
-                    rate_used = c_rate
-    return pairs, rate_used
+    pairs, rate = _overlaps(caliper, hub)
+    return [(x, y) for _, x, y in pairs], rate
 
 
 def transfer_drift(calibration: VirtualSensorCalibration, caliper: list[tuple[int, float, np.ndarray]],
