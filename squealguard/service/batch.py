@@ -105,8 +105,17 @@ CONNECT_TIMEOUT_S = 10.0
 #: again, seconds on a loaded machine before its first task; a forked one has them already (and the
 #: coordinator's BLAS thread pool: the environment's thread limits only bind a spawned worker; the
 #: pipeline's matrices are small enough that BLAS does not thread them).
+#: Dask's housekeeping timers slowed down where only a dashboard or a warning reads them: the event-loop
+#: tick (20 ms: "event loop unresponsive" warnings), the system monitor (500 ms: dashboard metrics), the
+#: nanny's and the worker's memory checks (100 ms: a worker over its limit is still paused or stopped, within
+#: 1 s). In the coordinator (scheduler and nannies) and in every worker these woke dozens of times a second:
+#: on 2 cores ≈ 3 s of CPU of a 37 s batch (coordinator 3.4–3.7 → 2.4–3.0 s, workers 34–35 → 32–33 s, eight
+#: 2-minute drives).
 LOCAL_CLUSTER_CONFIG: dict[str, Any] = {
     "distributed.worker.profile.enabled": False,
+    "distributed.admin.tick.interval": "1s",
+    "distributed.admin.system-monitor.interval": "5s",
+    "distributed.worker.memory.monitor-interval": "1s",
     "distributed.nanny.pre-spawn-environ": {"OMP_NUM_THREADS": 1, "MKL_NUM_THREADS": 1, "OPENBLAS_NUM_THREADS": 1},
     **({"distributed.worker.multiprocessing-method": "fork"}
        if "fork" in multiprocessing.get_all_start_methods() else {}),
