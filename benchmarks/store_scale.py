@@ -334,7 +334,8 @@ def main() -> int:
                         "run, e.g. of an older schema), copied and upgraded when opened; the upgrade is timed")
     parser.add_argument("--replicate", action="store_true",
                         help="with --keep: grow each size from the one before by copying its synthesised recordings "
-                        "inside SQLite (replicate()) instead of writing new ones through the API")
+                        "inside SQLite (replicate()) instead of writing new ones through the API, once the one "
+                        "before holds every vehicle (10^4 events; smaller sizes are written through the API)")
     parser.add_argument("--advise", type=int, default=10_000, metavar="N",
                         help="time 'advise' (every squeal event of the store) up to this size (default 10⁴)")
     args = parser.parse_args()
