@@ -142,35 +142,26 @@ def eight_drives(args: argparse.Namespace, folder: Path, tmp: str) -> int:
     return 1 if differ else 0
 
 
+def stored_events(path: Path, kind: str) -> list[dict]:
+    """Every stored event of ``kind`` (without time series), by recording and time, through the store's API."""
+    from squealguard.service.store import EventStore
+
+    with EventStore(path, create=False) as store:
+        events = store.events(kind=kind, tracks=False)
+    return sorted(events, key=lambda e: (e["recording_id"], e["start_ns"], e["event_id"]))
+
+
 def squeal_events(path: Path) -> list[tuple[str, int, int, float, float | None, bool | None]]:
     """(recording, onset ns, end ns, frequency Hz, damage, resonant) of every closed squeal event of a store."""
-    import json
-
-    db = sqlite3.connect(f"file:{path}?mode=ro", uri=True)
-    try:
-        rows = db.execute("SELECT recording_id, start_ns, end_ns, payload FROM events WHERE kind = 'squeal' "
-                          "AND end_ns IS NOT NULL ORDER BY recording_id, start_ns").fetchall()
-    finally:
-        db.close()
-    out = []
-    for rid, start, end, payload in rows:
-        data = json.loads(payload).get("data", {})
-        out.append((rid, start, end, float(data.get("frequency_hz") or 0.0), data.get("damage"), data.get("resonant")))
-    return out
+    return [(e["recording_id"], e["start_ns"], e["end_ns"], float(e["data"].get("frequency_hz") or 0.0),
+             e["data"].get("damage"), e["data"].get("resonant"))
+            for e in stored_events(path, "squeal") if e["end_ns"] is not None]
 
 
 def hub_modes(path: Path) -> list[tuple[str, int, float, float]]:
     """(recording, end ns, frequency Hz, damping ratio) of every hub-mode identification of a store."""
-    import json
-
-    db = sqlite3.connect(f"file:{path}?mode=ro", uri=True)
-    try:
-        rows = db.execute("SELECT recording_id, end_ns, payload FROM events WHERE kind = 'hub_mode' "
-                          "ORDER BY recording_id, end_ns").fetchall()
-    finally:
-        db.close()
-    return [(rid, end, float(d["frequency_hz"]), float(d["damping_ratio"]))
-            for rid, end, payload in rows if (d := json.loads(payload).get("data", {})).get("frequency_hz")]
+    return sorted((e["recording_id"], e["end_ns"], float(e["data"]["frequency_hz"]), float(e["data"]["damping_ratio"]))
+                  for e in stored_events(path, "hub_mode") if e["data"].get("frequency_hz"))
 
 
 def compare_hub_modes(whole: Path, windowed: Path) -> str:
