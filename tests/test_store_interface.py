@@ -25,6 +25,15 @@ def squeal(start_s: float, index: int, **data: object) -> Event:
                   "twist_track": [[t, 1e-3] for t, _ in track], **data})
 
 
+def closed_recording(path: Path, events: int) -> Path:
+    """A store at ``path`` holding one finished recording of ``events`` squeal events of the wheel "front"."""
+    with EventStore(path) as store:
+        store.begin_recording("r", "a.mcap", "bike")
+        store.write_events("r", [(squeal(10.0 + 5 * i, i), "front") for i in range(events)])
+        store.finish_recording("r", partial=False)
+    return path
+
+
 def test_only_the_store_module_speaks_sql() -> None:
     """A server database is a new backend of ``EventStore``, not a rewrite: nothing else imports sqlite3."""
     speaking = []
@@ -93,11 +102,7 @@ def test_write_events_is_all_or_nothing(tmp_path: Path) -> None:
 def test_a_large_store_is_not_read_whole_when_opened(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     """Above the size limit the open does not run quick_check (it reads every page); a damaged page is still
     one line, from the query that reads it."""
-    path = tmp_path / "s.db"
-    with EventStore(path) as store:
-        store.begin_recording("r", "a.mcap", "bike")
-        store.write_events("r", [(squeal(10.0 + 5 * i, i), "front") for i in range(40)])
-        store.finish_recording("r", partial=False)
+    path = closed_recording(tmp_path / "s.db", 40)
     db = sqlite3.connect(path)
     db.execute("PRAGMA wal_checkpoint(TRUNCATE)")
     page_size = db.execute("PRAGMA page_size").fetchone()[0]
@@ -189,11 +194,7 @@ def test_readers_without_tracks_never_read_the_tracks_table(tmp_path: Path, caps
     still answer (``report`` reads the events the same way, ``tracks=False``)."""
     from squealguard.cli.main import main
 
-    path = tmp_path / "s.db"
-    with EventStore(path) as store:
-        store.begin_recording("r", "a.mcap", "bike")
-        store.write_events("r", [(squeal(10.0 + 5 * i, i), "front") for i in range(3)])
-        store.finish_recording("r", partial=False)
+    path = closed_recording(tmp_path / "s.db", 3)
     db = sqlite3.connect(path)
     db.execute("DROP TABLE event_tracks")
     db.commit()
