@@ -151,15 +151,7 @@ class LifeSummary:
         add_exact(self.squeal_s_partials, (event["end_ns"] - event["start_ns"]) / NS_PER_S)
         damage = data.get(DAMAGE)
         if damage is None:
-            reason = unknown_reason(data)
-            first = self.unknown.get(reason)
-            key = [event["start_ns"], str(event["event_id"])]
-            if first is None:
-                self.unknown[reason] = [1, *key]
-            else:
-                first[0] += 1
-                if key < first[1:]:
-                    first[1:] = key
+            self._count_unknown(unknown_reason(data), 1, [event["start_ns"], str(event["event_id"])])
             return
         self.known_events += 1
         source = twist_source_of(data)
@@ -192,16 +184,20 @@ class LifeSummary:
             self.curve_partials.setdefault(name, []).extend(other.curve_partials.get(name, ()))
         self._merged = True
         for reason, (count, *key) in other.unknown.items():
-            first = self.unknown.get(reason)
-            if first is None:
-                self.unknown[reason] = [count, *key]
-            else:
-                first[0] += count
-                if key < first[1:]:
-                    first[1:] = key
+            self._count_unknown(reason, count, key)
         self.recordings |= other.recordings
         for source, count in other.twist_sources.items():
             self.twist_sources[source] = self.twist_sources.get(source, 0) + count
+
+    def _count_unknown(self, reason: str, count: int, key: list[Any]) -> None:
+        """``count`` more unknown damages for ``reason``, the first of them at ``key`` (start_ns, event_id)."""
+        first = self.unknown.get(reason)
+        if first is None:
+            self.unknown[reason] = [count, *key]
+            return
+        first[0] += count
+        if key < first[1:]:
+            first[1:] = key
 
     def _normalise(self) -> None:
         """Each sum's partials made non-overlapping again (the same exact sums) after merges."""
