@@ -279,13 +279,12 @@ def collect(store: EventStore, selection: Selection) -> ReportData:
             raise UsageError(f"campaign {selection.campaign!r}: no recording path in the store {store.path} "
                              "contains it")
         raise UsageError(f"the store {store.path} holds no recordings (run 'squealguard batch' first)")
-    squeal = [e for e in events if e["kind"] == "squeal" and e["end_ns"] is not None]
-    open_squeal = sum(1 for e in events if e["kind"] == "squeal" and e["end_ns"] is None)
+    squeal = [e for e in events if e["end_ns"] is not None]
+    open_squeal = len(events) - len(squeal)
     wheel_ids = sorted({e["wheel_id"] for e in squeal if e["wheel_id"]} | {s["wheel_id"] for s in stats
                                                                            if s["wheel_id"]})
-    # a wheel's whole-store report has its life in hand already (every recording's events of the wheel)
-    whole_wheel = selection.wheel and not selection.vehicle and not selection.campaign
-    life = {w: squeal if whole_wheel and w == selection.wheel else
+    # a wheel's report (its only criterion) has that wheel's life in hand already: every recording's squeal
+    life = {w: squeal if w == selection.wheel else
             [e for e in store.events(wheel_id=w, kind="squeal", tracks=False) if e["end_ns"] is not None]
             for w in wheel_ids}
     risk = {w: wheel_risk(store, w) for w in wheel_ids}
