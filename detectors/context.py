@@ -17,6 +17,8 @@ import numpy as np
 from squealguard.detectors.base import MAX_SAMPLE_MAGNITUDE, SkipLog, sample_rate_problem
 from squealguard.ingest.blocks import NS_PER_S, Gap, SampleBlock
 
+#: A reduction without ndarray.max's Python wrapper (is_braking runs for every batch of the squeal detector).
+_MAXIMUM = np.maximum.reduce
 CONTEXT_ROLES = ("brake_pressure", "wheel_speed", "disc_temperature")
 
 
@@ -53,6 +55,7 @@ class BrakeContext:
         self.pressure_off_bar = pressure_off_bar
         self.history_ns = int(history_s * NS_PER_S)
         self._history: dict[str, deque[tuple[np.ndarray, np.ndarray]]] = {r: deque() for r in CONTEXT_ROLES}
+        self._pressure_peaks: deque[float] = deque()  # the largest pressure of each block in the pressure history
         self.latest_ns: dict[str, int] = {}
         self.applications: list[Application] = []
         self._applied = False
@@ -98,9 +101,14 @@ class BrakeContext:
                 return
         history = self._history[role]
         history.append((times, values))
+        pressure = role == "brake_pressure"
+        if pressure:
+            self._pressure_peaks.append(float(values.max()))
         self.latest_ns[role] = int(times[-1])
         while history and history[0][0][-1] < times[-1] - self.history_ns:
             history.popleft()
+            if pressure:
+                self._pressure_peaks.popleft()
         if role == "brake_pressure":
             self._track_applications(times, values)
         elif role == "wheel_speed":
@@ -164,11 +172,29 @@ class BrakeContext:
         """Whether the pressure reached the on-threshold in the interval (None: no pressure channel)."""
         if not self.has_pressure:
             return None
-        values = self.values("brake_pressure", start_ns, end_ns)
-        if values.size == 0:
+        # what values() would gather, block by block: a block wholly inside the interval answers by its largest
+        # pressure, one that straddles an end by its part inside (the detector asks this for every batch)
+        on, found = self.pressure_on_bar, False
+        for (t, v), peak in zip(reversed(self._history["brake_pressure"]), reversed(self._pressure_peaks),
+                                strict=True):
+            if t[-1] < start_ns:
+                break
+            if t[0] > end_ns:
+                continue
+            if start_ns <= t[0] and t[-1] <= end_ns:
+                if peak >= on:
+                    return True
+                found = True
+                continue
+            part = v[t.searchsorted(start_ns, "left"):t.searchsorted(end_ns, "right")]
+            if part.size:
+                if _MAXIMUM(part) >= on:
+                    return True
+                found = True
+        if not found:
             last = self.value_at("brake_pressure", end_ns)
             return None if last is None else last >= self.pressure_on_bar
-        return bool(values.max() >= self.pressure_on_bar)
+        return False
 
     def application_at(self, time_ns: int) -> int | None:
         """Index of the brake application in progress at ``time_ns``."""

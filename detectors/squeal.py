@@ -35,7 +35,6 @@ import math
 from dataclasses import dataclass, field, replace
 
 import numpy as np
-import scipy.fft
 from squealguard.detectors.base import (
     MAX_SAMPLE_MAGNITUDE,
     DetectorConfigError,
@@ -54,8 +53,8 @@ log = logging.getLogger(__name__)
 
 #: The longest analysis window (samples) the detector will allocate: 4 Mi samples (32 MiB).
 MAX_FFT_LENGTH = 1 << 22
-#: Reductions without ndarray.max's Python wrapper (a block's check costs two of them).
-_MAXIMUM, _MINIMUM = np.maximum.reduce, np.minimum.reduce
+#: Reductions without ndarray.max's and ndarray.sum's Python wrappers (a block's check costs two of them).
+_MAXIMUM, _MINIMUM, _ADD = np.maximum.reduce, np.minimum.reduce, np.add.reduce
 #: A block whose sum of squares is at most this holds no sample beyond MAX_SAMPLE_MAGNITUDE, nor NaN, nor infinity
 #: (a millionth below it: the sum's rounding cannot let a sample beyond it through). numpy.vdot, not numpy.dot:
 #: the sum of absurd samples' squares overflows, and numpy.dot warns of that (numpy 2).
@@ -434,7 +433,14 @@ class SquealDetector:
         self._spectra = np.empty((0, self._pad_hi - self._pad_lo))
         self._tail_rows = 0
         self._windowed = np.empty((0, n))
+        self._transform = np.empty((0, n // 2 + 1), dtype=complex)
         self._candidate = np.zeros((0, self._pad_hi - self._pad_lo), dtype=bool)
+        # a candidate's window of 2w + 1 bins → the background's left and right sides (w - g bins each, beyond
+        # the guard) and the whole window's sum, as one matrix product
+        self._window_sums = np.zeros((2 * self._w + 1, 3))
+        self._window_sums[:self._w - self._g, 0] = 1.0
+        self._window_sums[self._w + self._g + 1:, 1] = 1.0
+        self._window_sums[:, 2] = 1.0
         self._weak_local_factor = (self._weak_off_factor / 3.0) / (1.0 + self._weak_off_factor / (2 * self._w + 1))
         self._weak_hold_frames = max(2 * WEAK_FRAME_STEP, math.ceil(WEAK_HOLD_S * rate / self._hop))
 
@@ -552,9 +558,10 @@ class SquealDetector:
             self._spectra = spectra
         if self._windowed.shape[0] < count:
             self._windowed = np.empty((count, self._n))
-        # scipy's pocketfft runs the frames of a batch side by side (SIMD): ≈ 30 % faster than numpy.fft here
+            self._transform = np.empty((count, self._n // 2 + 1), dtype=complex)
+        # into preallocated arrays (a batch's transform, 130–230 kB, is above the size glibc maps afresh by default)
         windowed = np.multiply(frames, self._window, out=self._windowed[:count])
-        spectrum = scipy.fft.rfft(windowed, axis=1, overwrite_x=True)[:, self._pad_lo:self._pad_hi]
+        spectrum = np.fft.rfft(windowed, axis=1, out=self._transform[:count])[:, self._pad_lo:self._pad_hi]
         power = np.square(spectrum.real, out=self._spectra[tail:tail + count])
         power += np.square(spectrum.imag)
         self.frames_processed += count
@@ -606,18 +613,10 @@ class SquealDetector:
             return 0, 0
         rows = range(first + skip, stacked.shape[0], WEAK_FRAME_STEP)
         average = self._spectra[stacked.shape[0]:stacked.shape[0] + len(rows)]
-        # the sum of the k frames up to each row: the difference of two running sums from the first stacked
-        # frame (a sum over frames adds them in order, the numbers of a cumulative sum, which costs more for a
-        # few rows)
-        if len(rows) > 4:
-            total = np.cumsum(stacked, axis=0)
-            at = np.asarray(rows)
-            np.subtract(total[at], np.where(at[:, None] >= k, total[np.maximum(at - k, 0)], 0.0), out=average)
-        else:
-            for i, row in enumerate(rows):
-                stacked[:row + 1].sum(axis=0, out=average[i])
-                if row >= k:
-                    average[i] -= stacked[:row - k + 1].sum(axis=0)
+        # each average the sum of its k frames, added in frame order (a reduction over the first axis adds row by
+        # row): the same numbers whatever the batch the frames arrived in
+        for i, row in enumerate(rows):
+            _ADD(stacked[row - k + 1:row + 1], axis=0, out=average[i])
         average /= k
         return len(rows), first
 
@@ -736,24 +735,18 @@ class SquealDetector:
         the off threshold: ``prominence_off_db``, for averaged spectra ``weak_prominence_off_db``), level and the
         interpolated frequency are then computed at those few bins only.
         """
-        width = spectra.shape[1]
+        rows, width = spectra.shape
         lo, band_lo, hi = self._family_lo - self._pad_lo, self._lo - self._pad_lo, self._hi - self._pad_lo
         w, g = self._w, self._g
-        if spectra.shape[0] > frames:
-            # weak tones: a bin of the band well above the mean of its 2w + 1 neighbours (averaged noise rarely is)
-            running = np.cumsum(spectra[frames:], axis=1)
-            local = running[:, band_lo + w:hi + w] - running[:, band_lo - w - 1:hi - w - 1]
-            local /= 2 * w + 1
-            above = spectra[frames:, band_lo:hi] >= self._weak_local_factor * local
-            if not above.any():
-                spectra = spectra[:frames]
-        if self._candidate.shape[0] < spectra.shape[0]:
-            self._candidate = np.zeros((spectra.shape[0], width), dtype=bool)  # False outside [lo, hi) for good
-        flags = self._candidate[:spectra.shape[0]]
-        np.greater_equal(spectra[:, lo:hi], self._level_floor, out=flags[:, lo:hi])  # most bins fail this
-        if spectra.shape[0] > frames:
-            flags[frames:, band_lo:hi] &= above
-        at = flags.reshape(-1).nonzero()[0]  # flat indices into the spectra
+        if self._candidate.shape[0] < rows:
+            self._candidate = np.empty((rows, width), dtype=bool)
+        flags = self._candidate[:rows]
+        # the level test over whole rows (a contiguous pass: several times faster than over the searched columns'
+        # strided view), then the columns outside [lo, hi) cleared
+        np.greater_equal(spectra, self._level_floor, out=flags)
+        flags[:, :lo] = False
+        flags[:, hi:] = False
+        at = flags.reshape(-1).nonzero()[0]  # flat indices into the spectra; most bins fail the level test
         if not at.size:
             return None
         # a local maximum: above its lower, not below its upper neighbour (tested at the few bins above the floor)
@@ -764,38 +757,43 @@ class SquealDetector:
         at = at[keep]
         if not at.size:
             return None
-        # the neighbourhood of every candidate in one gather (rows of a strided view: windows of 2w + 1 bins):
-        # background, guard, peak and lobe from it (the searched bins keep w + 1 bins from either end of a
-        # row, so it never reaches into another row)
+        # the neighbourhood of every candidate in one gather (rows of a strided view: windows of 2w + 1 bins; the
+        # searched bins keep w + 1 bins from either end of a row, so it never reaches into another row), and its
+        # sums in one product: the background's sides (w - g bins left and right of the guard) and the whole window
         itemsize = spectra.itemsize
         windows = np.ndarray((spectra.size - 2 * w, 2 * w + 1), spectra.dtype, spectra, 0, (itemsize, itemsize))
         around = windows[at - w]
-        # per candidate: background, three-bin peak, five-bin lobe (one array: the survivors in one selection)
-        values = np.empty((at.size, 3))
-        background, peak3, lobe = values[:, 0], values[:, 1], values[:, 2]
-        around.sum(axis=1, out=background)
-        background -= around[:, w - g:w + g + 1].sum(axis=1)
+        sides = around @ self._window_sums
+        left, right = sides[:, 0], sides[:, 1]
+        # the three-bin peak and the five-bin lobe, added in the same order in every batch (a level is the same
+        # whatever the batch it was found in)
+        peak3 = around[:, w - 1] + around[:, w]
+        peak3 += around[:, w + 1]
+        lobe = around[:, w - 2] + around[:, w + 2]
+        lobe += peak3
+        background = left + right
         background *= 1.0 / (2 * (w - g))
         threshold = background * self._prominence_off_factor
-        single = int(np.searchsorted(at, frames * width)) if spectra.shape[0] > frames else at.size
+        single = int(at.searchsorted(frames * width)) if rows > frames else at.size
         if single < at.size:  # averaged spectra: the higher side in the band, the weak threshold
-            weak = around[single:]
-            left = weak[:, :w - g].sum(axis=1)
-            left /= w - g
-            right = weak[:, w + g + 1:].sum(axis=1)
-            right /= w - g
-            np.copyto(background[single:], np.maximum(left, right), where=at[single:] % width >= band_lo)
-            np.multiply(background[single:], self._weak_off_factor, out=threshold[single:])
-        around[:, w - 1:w + 2].sum(axis=1, out=peak3)
-        around[:, w - 2:w + 3].sum(axis=1, out=lobe)
+            weak = slice(single, None)
+            in_band = at[weak] % width >= band_lo
+            high = np.maximum(left[weak], right[weak])
+            high *= 1.0 / (w - g)
+            np.copyto(background[weak], high, where=in_band)
+            np.multiply(background[weak], self._weak_off_factor, out=threshold[weak])
+            # in the band, a weak tone's bin is well above the mean of its 2w + 1 neighbours (averaged noise rarely)
+            local = sides[weak, 2]
+            local *= self._weak_local_factor / (2 * w + 1)
+            threshold[weak][in_band & (around[weak, w] < local)] = np.inf
         # thresholds on linear powers first; logarithms only for the peaks that pass
         keep = peak3 >= threshold
         keep &= lobe >= self._level_lobe_power
         keep = keep.nonzero()[0]
         if not keep.size:
             return None
-        at, values, near = at[keep], values[keep], around[keep, w - 1:w + 2]
-        background, peak3, lobe = values[:, 0], values[:, 1], values[:, 2]
+        at, near = at[keep], around[keep, w - 1:w + 2]
+        background, peak3, lobe = background[keep], peak3[keep], lobe[keep]
         with np.errstate(divide="ignore", invalid="ignore"):
             logs = np.log(near).tolist()
             background *= 3

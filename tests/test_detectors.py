@@ -354,3 +354,33 @@ def test_resonance_takes_the_median_of_recent_estimates_and_restarts_after_a_dri
     assessed = ResonanceDetector(modal_analysis(preset("bicycle")).hub_mode, identifier).assess(squeal)
     assert assessed.data["hub_frequency_hz"] == 1610.0 and assessed.data["hub_estimates"] == 1
     assert assessed.data["resonant"] is True
+
+
+def test_is_braking_answers_as_the_pressure_samples_in_the_interval_do():
+    """is_braking answers from each block's largest pressure where a block lies inside the interval: the same
+    answer as the maximum of the samples in the interval (the last known value when none is in it), for blocks of
+    any length, intervals inside, across and between blocks, and values just below and at the on-threshold."""
+    rng = np.random.default_rng(11)
+    context = BrakeContext("front", pressure_on_bar=1.0, history_s=30.0)
+    rate, t_ns, times, values = 100.0, T0_NS, [], []
+    for _ in range(60):
+        n = int(rng.integers(1, 40))
+        block = rng.choice([0.0, 0.4, np.nextafter(1.0, 0.0), 1.0, 3.0], size=n, p=[0.4, 0.2, 0.2, 0.1, 0.1])
+        context.feed(SampleBlock("front/brake_pressure", "bar", t_ns, rate, block))
+        times.append(t_ns + np.round(np.arange(n) * (NS_PER_S / rate)).astype(np.int64))
+        values.append(block)
+        t_ns += round((n + int(rng.integers(0, 3))) * NS_PER_S / rate)  # now and then a sample period missing
+    times, values = np.concatenate(times), np.concatenate(values)
+    answers = set()
+    for _ in range(2000):
+        start = int(rng.integers(T0_NS - NS_PER_S, t_ns + NS_PER_S))
+        end = start + int(rng.integers(0, 3 * NS_PER_S))
+        inside = values[(times >= start) & (times <= end)]
+        if inside.size:
+            expected = bool(inside.max() >= 1.0)
+        else:
+            before = values[times <= end]
+            expected = None if not before.size else bool(before[-1] >= 1.0)
+        assert context.is_braking(start, end) is expected, (start, end)
+        answers.add(expected)
+    assert answers == {True, False, None}
