@@ -55,6 +55,7 @@ log = logging.getLogger(__name__)
 MAX_FFT_LENGTH = 1 << 22
 #: Reductions without ndarray.max's and ndarray.sum's Python wrappers (a block's check costs two of them).
 _MAXIMUM, _MINIMUM, _ADD = np.maximum.reduce, np.minimum.reduce, np.add.reduce
+_log, _log10 = math.log, math.log10
 #: A block whose sum of squares is at most this holds no sample beyond MAX_SAMPLE_MAGNITUDE, nor NaN, nor infinity
 #: (a millionth below it: the sum's rounding cannot let a sample beyond it through). numpy.vdot, not numpy.dot:
 #: the sum of absurd samples' squares overflows, and numpy.dot warns of that (numpy 2).
@@ -792,25 +793,25 @@ class SquealDetector:
         keep = keep.nonzero()[0]
         if not keep.size:
             return None
-        at, near = at[keep], around[keep, w - 1:w + 2]
-        background, peak3, lobe = background[keep], peak3[keep], lobe[keep]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            logs = np.log(near).tolist()
-            background *= 3
-            prominence = np.log10(np.divide(peak3, background, out=peak3)).tolist()
-            lobe *= self._scale / 2.0
-            level = np.log10(lobe).tolist()
-        # the few survivors' arithmetic in Python (the same IEEE operations in the same order as numpy's: no
-        # numpy call per step); the interpolated frequency: the vertex of the parabola through the log powers
-        at = at.tolist()
-        pad_lo, df = self._pad_lo, self._df
-        frequency = []
-        for index, (l_m, l_0, l_p) in zip(at, logs, strict=True):
+        # the few survivors' arithmetic in Python floats (no numpy call per step): prominence and level in dB, and
+        # the interpolated frequency, the vertex of the parabola through the log powers (a neighbour of no power,
+        # digital silence, has the logarithm -inf: no vertex, as numpy's logarithm gives it)
+        at = at[keep].tolist()
+        pad_lo, df, level_scale = self._pad_lo, self._df, self._scale / 2.0
+        frequency, levels, prominences, peak = [], [], [], []
+        for index, (p_m, p_0, p_p), b, p3, lb in zip(at, around[keep, w - 1:w + 2].tolist(), background[keep].tolist(),
+                                                  peak3[keep].tolist(), lobe[keep].tolist(), strict=True):
+            l_m = _log(p_m) if p_m > 0 else -math.inf
+            l_p = _log(p_p) if p_p > 0 else -math.inf
+            l_0 = _log(p_0)
             denominator = l_m - 2 * l_0 + l_p
             delta = 0.5 * (l_m - l_p) / denominator if denominator < 0 else 0.0
             frequency.append((index % width + pad_lo + delta) * df)
-        peak = near[:, 1].tolist()
-        return at, frequency, [10 * x for x in level], [10 * x for x in prominence], peak
+            b *= 3
+            prominences.append(10 * _log10(p3 / b) if b > 0 else math.inf)
+            levels.append(10 * _log10(lb * level_scale))
+            peak.append(p_0)
+        return at, frequency, levels, prominences, peak
 
     def _drop_harmonics(self, peaks: list[tuple[float, float, float, float]]) -> list:
         """Keep the strongest in-band peaks that are not harmonics (aliased too) of a stronger kept peak
