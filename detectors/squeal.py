@@ -436,6 +436,7 @@ class SquealDetector:
         self._windowed = np.empty((0, n))
         self._transform = np.empty((0, n // 2 + 1), dtype=complex)
         self._candidate = np.zeros((0, self._pad_hi - self._pad_lo), dtype=bool)
+        self._comparison = np.zeros(0, dtype=bool)
         # a candidate's window of 2w + 1 bins → the background's left and right sides (w - g bins each, beyond
         # the guard) and the whole window's sum, as one matrix product
         self._window_sums = np.zeros((2 * self._w + 1, 3))
@@ -741,21 +742,20 @@ class SquealDetector:
         w, g = self._w, self._g
         if self._candidate.shape[0] < rows:
             self._candidate = np.empty((rows, width), dtype=bool)
+            self._comparison = np.empty(rows * width - 2, dtype=bool)
         flags = self._candidate[:rows]
-        # the level test over whole rows (a contiguous pass: several times faster than over the searched columns'
-        # strided view), then the columns outside [lo, hi) cleared
+        # the level test and the local maximum (above its lower, not below its upper neighbour) over whole rows as
+        # one contiguous array (passes over a flat array are several times faster than over the searched columns'
+        # strided view; a comparison across a row's end reaches padding bins, which are cleared), then the columns
+        # outside [lo, hi) cleared
         np.greater_equal(spectra, self._level_floor, out=flags)
+        flat, marks = spectra.reshape(-1), flags.reshape(-1)
+        inner, comparison = marks[1:-1], self._comparison[:marks.size - 2]
+        inner &= np.greater(flat[1:-1], flat[:-2], out=comparison)
+        inner &= np.greater_equal(flat[1:-1], flat[2:], out=comparison)
         flags[:, :lo] = False
         flags[:, hi:] = False
-        at = flags.reshape(-1).nonzero()[0]  # flat indices into the spectra; most bins fail the level test
-        if not at.size:
-            return None
-        # a local maximum: above its lower, not below its upper neighbour (tested at the few bins above the floor)
-        flat = spectra.reshape(-1)
-        peak = flat[at]
-        keep = peak > flat[at - 1]
-        keep &= peak >= flat[at + 1]
-        at = at[keep]
+        at = marks.nonzero()[0]  # flat indices into the spectra: most bins fail the level test
         if not at.size:
             return None
         # the neighbourhood of every candidate in one gather (rows of a strided view: windows of 2w + 1 bins; the
