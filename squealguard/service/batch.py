@@ -62,6 +62,7 @@ import logging
 import math
 import multiprocessing
 import os
+import queue as queue_module
 import socket
 import sys
 import time
@@ -132,6 +133,13 @@ WARMUP_RESCUE_FRACTION = 0.5
 WINDOW_FAILED = "not every time window was replayed: a rerun replays the recording"
 #: Two windows' squeal events overlapping in time within this relative frequency difference are one event.
 EDGE_FREQUENCY_TOLERANCE = 0.03
+#: Sizes within this ratio of each other count as equal when tasks are ordered largest first: such files are
+#: taken in path order, the order the store is written in, so that most results can be written while the
+#: workers still replay (in size order, eight equal 2-minute drives left six of eight writes to after the last task).
+SIZE_CLASS_RATIO = 1.05
+#: While tasks wait to be handed out, the scheduler's worker threads are counted again this often (seconds):
+#: workers that join mid-batch get work.
+HAND_OUT_POLL_S = 1.0
 
 
 # -- what a worker does ----------------------------------------------------------
@@ -1070,10 +1078,14 @@ def run_batch(recordings: Sequence[Path], store: EventStore, options: BatchOptio
 def _run_on_dask(client: Any, todo: list[tuple[int, str, str, int | None]], store: EventStore,
                  options: BatchOptions, done: Callable[[int, RecordingOutcome], None],
                  timeout_s: float | None, plan: dict[int, list[Window]] | None = None) -> None:
-    from distributed import as_completed
+    """Replay ``todo`` on ``client``'s workers, largest task first, one task per worker thread at a time.
 
+    The next task is handed out when one finishes (list scheduling): a task sent to a busy worker's queue
+    would wait there while another worker idles, and Dask's work stealing moves it only after its interval
+    (1 s). Every ``HAND_OUT_POLL_S`` the worker threads are counted again, so that workers joining the scheduler
+    mid-batch get tasks. Results are written in the order of ``todo`` as soon as every earlier one is written.
+    """
     plan = plan or {}
-    futures = {}
     batch = uuid.uuid4().hex[:8]  # two batches on one scheduler never share a task
     tasks: list[tuple[float, int, int, str, str, Window | None]] = []  # (bytes to read, index, window, ...)
     for index, text, rid, size in todo:
@@ -1081,17 +1093,36 @@ def _run_on_dask(client: Any, todo: list[tuple[int, str, str, int | None]], stor
             tasks.append((float(size or 0), index, 0, text, rid, None))
             continue
         tasks.extend((float(size or 0) / w.count, index, w.index, text, rid, w) for w in plan[index])
-    # largest first (Dask runs tasks of one client in submission order): a long drive does not end the batch alone
-    for _, index, part, text, rid, window in sorted(tasks, key=lambda t: (-t[0], t[1], t[2])):
-        suffix = "" if window is None else f"-w{part}"
-        future = client.submit(replay_recording, text, rid, options, window,
-                               key=f"squealguard-replay-{batch}-{index}{suffix}-{rid}", pure=False, retries=0)
-        futures[future.key] = (future, index, text, rid, window)
+    # largest first: a long drive does not end the batch alone; equal sizes in path order (SIZE_CLASS_RATIO);
+    # pop() takes the last
+    waiting = sorted(tasks, key=lambda t: (_size_class(t[0]), -t[1], -t[2]))
+    running: dict[str, tuple[Any, int, str, str, Window | None]] = {}  # key → (future, index, path, id, window)
+    submitted: list[Any] = []
+    finished: queue_module.SimpleQueue[Any] = queue_module.SimpleQueue()  # fed by the futures' done-callbacks
     order = [index for index, *_ in todo]
     info = {index: (text, rid, size) for index, text, rid, size in todo}
     results: dict[int, ReplayResult] = {}
     parts: dict[int, dict[int, ReplayResult]] = {index: {} for index in plan}
     position = 0
+    deadline_s = None if timeout_s is None else time.monotonic() + timeout_s
+
+    threads = 0  # worker threads of the scheduler
+    counted_s = -math.inf  # when they were counted (time.monotonic)
+
+    def hand_out() -> None:
+        nonlocal threads, counted_s
+        if not waiting:
+            return
+        if time.monotonic() - counted_s >= HAND_OUT_POLL_S:  # workers may have joined or left
+            threads, counted_s = sum(client.nthreads().values()), time.monotonic()
+        for _ in range(min(max(1, threads) - len(running), len(waiting))):
+            _, index, part, text, rid, window = waiting.pop()
+            suffix = "" if window is None else f"-w{part}"
+            future = client.submit(replay_recording, text, rid, options, window,
+                                   key=f"squealguard-replay-{batch}-{index}{suffix}-{rid}", pure=False, retries=0)
+            running[future.key] = (future, index, text, rid, window)
+            submitted.append(future)
+            future.add_done_callback(finished.put)
 
     def arrived(index: int, result: ReplayResult) -> None:
         if index not in plan:
@@ -1109,9 +1140,20 @@ def _run_on_dask(client: Any, todo: list[tuple[int, str, str, int | None]], stor
             position += 1
 
     try:
-        try:
-            for future in as_completed([f for f, *_ in futures.values()], timeout=timeout_s):
-                _, index, text, rid, window = futures[future.key]
+        hand_out()
+        while running:
+            left_s = None if deadline_s is None else deadline_s - time.monotonic()
+            if left_s is not None and left_s <= 0:
+                break
+            try:
+                ready = [finished.get(timeout=HAND_OUT_POLL_S if left_s is None else min(HAND_OUT_POLL_S, left_s))]
+            except queue_module.Empty:  # nothing finished: count the workers again, look at the deadline
+                ready = []
+            while not finished.empty():
+                ready.append(finished.get())
+            ended = [running.pop(future.key) for future in ready if future.key in running]
+            hand_out()  # first: a free worker gets its next task before the results are fetched and written
+            for future, index, text, rid, window in ended:
                 try:
                     result = future.result()
                 except Exception as exc:  # the worker died (KilledWorker) or the task could not run
@@ -1119,11 +1161,11 @@ def _run_on_dask(client: Any, todo: list[tuple[int, str, str, int | None]], stor
                                           f"{type(exc).__name__}: {exc}", type(exc).__name__, window=window)
                 future.release()
                 arrived(index, result)
-                write_ready()
-        except TimeoutError:
+            write_ready()
+        if running or waiting:  # the batch's timeout: what has not arrived is reported as failed
             written = set(order[:position])
             late = f"not finished within the batch's timeout of {timeout_s:g} s"
-            for _, index, text, rid, window in futures.values():
+            for _, index, _, text, rid, window in tasks:
                 if index in results or index in written:
                     continue
                 if window is None:
@@ -1132,9 +1174,14 @@ def _run_on_dask(client: Any, todo: list[tuple[int, str, str, int | None]], stor
                     arrived(index, ReplayResult(text, rid, "failed", late, "TimeoutError", window=window))
             write_ready()
     finally:
-        for future, *_ in futures.values():
+        for future in submitted:
             if not future.done():
                 future.cancel()
+
+
+def _size_class(size_bytes: float) -> int:
+    """Sizes of one class differ by less than :data:`SIZE_CLASS_RATIO` (-1: empty or unknown)."""
+    return math.floor(math.log(size_bytes) / math.log(SIZE_CLASS_RATIO)) if size_bytes > 0 else -1
 
 
 # -- Dask clients -------------------------------------------------------------------
