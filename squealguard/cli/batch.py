@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import argparse
+import atexit
+import gc
 import json
 import os
 import sys
@@ -192,7 +194,21 @@ def run_batch_command(args: argparse.Namespace) -> int:
         print(json.dumps(jsonable(result.as_dict()), indent=2, allow_nan=False))
     else:
         print(format_batch(result, wheels))
+    leave_objects_at_exit()
     return result.exit_code
+
+
+def leave_objects_at_exit() -> None:
+    """At the interpreter's exit, leave the objects alive then to the operating system instead of collecting them.
+
+    The store is closed and the output written by then; what is left is the imported modules (numpy, scipy, the
+    pipeline, distributed) and the cluster's objects, which the interpreter's last garbage collections would
+    otherwise free one by one: 0.1 s after an in-process batch, 0.3–0.4 s after one on a LocalCluster (measured on
+    eight 2-minute drives, docs/batch.md). ``gc.freeze`` at exit moves them out of the collector's reach; exit
+    handlers (logging, weakref finalizers) still run. Registered once however often a process runs the command.
+    """
+    atexit.unregister(gc.freeze)
+    atexit.register(gc.freeze)
 
 
 def _memory_limit(text: str) -> str | int | None:
