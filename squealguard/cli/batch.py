@@ -9,6 +9,8 @@ import json
 import os
 import sys
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 from squealguard.cli.options import add_json_option, add_recording_options, add_store_option, open_store
@@ -166,49 +168,60 @@ def run_batch_command(args: argparse.Namespace) -> int:
         print(f"squealguard: note: {note}", file=sys.stderr)
     progress = Progress(recordings, sys.stderr.isatty())
     store = open_store(args)
-    try:
-        if use_dask:
-            def connect(tasks: int):
-                if remote:
-                    return dask_client(scheduler, scheduler_file=args.scheduler_file)
-                workers = min(args.workers or default_workers(), tasks)  # no more workers than recordings
-                if workers < 2:
-                    return None  # a cluster of one worker only adds its start: replay in this process
-                return dask_client(None, workers, memory_limit=memory_limit)
+    with imports_frozen():
+        try:
+            if use_dask:
+                def connect(tasks: int):
+                    if remote:
+                        return dask_client(scheduler, scheduler_file=args.scheduler_file)
+                    workers = min(args.workers or default_workers(), tasks)  # no more workers than recordings
+                    if workers < 2:
+                        return None  # a cluster of one worker only adds its start: replay in this process
+                    return dask_client(None, workers, memory_limit=memory_limit)
 
-            windows = WindowPolicy(args.window_seconds, args.warmup_seconds,
-                                   None if remote else args.workers or default_workers())
-            result = run_batch(recordings, store, options, connect=connect, force=args.force,
-                               progress=progress, timeout_s=args.timeout, notes=notes, windows=windows)
-        else:
-            result = run_batch(recordings, store, options, force=args.force, progress=progress,
-                               mode="serial", workers=1, notes=notes)
-    finally:
-        progress.close()
-        from squealguard.service.risk import wheel_risk
+                windows = WindowPolicy(args.window_seconds, args.warmup_seconds,
+                                       None if remote else args.workers or default_workers())
+                result = run_batch(recordings, store, options, connect=connect, force=args.force,
+                                   progress=progress, timeout_s=args.timeout, notes=notes, windows=windows)
+            else:
+                result = run_batch(recordings, store, options, force=args.force, progress=progress,
+                                   mode="serial", workers=1, notes=notes)
+        finally:
+            progress.close()
+            from squealguard.service.risk import wheel_risk
 
-        # every wheel's risk from the store (docs/risk.md): also right for recordings skipped as already stored
-        wheels = {w: (wheel_risk(store, w).to_json(), n) for w, _, n in store.wheels()}
-        store.close()
+            # every wheel's risk from the store (docs/risk.md): also right for recordings skipped as already stored
+            wheels = {w: (wheel_risk(store, w).to_json(), n) for w, _, n in store.wheels()}
+            store.close()
     if args.json:
         print(json.dumps(jsonable(result.as_dict()), indent=2, allow_nan=False))
     else:
         print(format_batch(result, wheels))
-    leave_objects_at_exit()
     return result.exit_code
 
 
-def leave_objects_at_exit() -> None:
-    """At the interpreter's exit, leave the objects alive then to the operating system instead of collecting them.
+@contextmanager
+def imports_frozen() -> Iterator[None]:
+    """The objects alive now — the imported modules: numpy, scipy, the pipeline, distributed — out of the garbage
+    collector's reach while the batch runs (``gc.freeze``), and left to the operating system at the interpreter's
+    exit.
 
-    The store is closed and the output written by then; what is left is the imported modules (numpy, scipy, the
-    pipeline, distributed) and the cluster's objects, which the interpreter's last garbage collections would
-    otherwise free one by one: 0.1 s after an in-process batch, 0.3–0.4 s after one on a LocalCluster (measured on
-    eight 2-minute drives, docs/batch.md). ``gc.freeze`` at exit moves them out of the collector's reach; exit
-    handlers (logging, weakref finalizers) still run. Registered once however often a process runs the command.
+    A full collection traverses every tracked object: 55–70 ms with distributed imported, one of them during the
+    scan of eight recordings. LocalCluster workers are forked inside the block and inherit the frozen objects, so
+    their collections skip them too and do not write to the pages they share with this process (Python's
+    ``gc.freeze`` documentation). The block's end unfreezes them (a process that goes on, such as the tests,
+    collects them again) and registers ``gc.freeze`` at exit, once however often a process runs the command:
+    the interpreter's last collections would otherwise free the modules and the cluster's objects one by one,
+    0.1 s after an in-process batch and 0.3–0.4 s after one on a LocalCluster (docs/batch.md). Exit handlers
+    (logging, weakref finalizers) still run.
     """
-    atexit.unregister(gc.freeze)
-    atexit.register(gc.freeze)
+    gc.freeze()
+    try:
+        yield
+    finally:
+        gc.unfreeze()
+        atexit.unregister(gc.freeze)
+        atexit.register(gc.freeze)
 
 
 def _memory_limit(text: str) -> str | int | None:
