@@ -212,7 +212,7 @@ def imports_frozen() -> Iterator[None]:
     ``gc.freeze`` documentation). The block's end unfreezes them (a process that goes on, such as the tests,
     collects them again) and registers ``gc.freeze`` at exit, once however often a process runs the command:
     the interpreter's last collections would otherwise free the modules and the cluster's objects one by one,
-    0.1 s after an in-process batch and 0.3–0.4 s after one on a LocalCluster (docs/batch.md). Exit handlers
+    0.1–0.25 s after an in-process batch and 0.3–0.4 s after one on a LocalCluster (docs/batch.md). Exit handlers
     (logging, weakref finalizers) still run.
     """
     gc.freeze()

@@ -1,9 +1,10 @@
 """Batch replay: many recordings through the pipeline, in parallel on Dask, into one event store.
 
-Each recording is one task, submitted largest file first (a long drive starts early instead of
-ending the batch alone); on Dask, a long MCAP recording that would end the batch alone is several tasks, one
-per time window (:class:`WindowPolicy`, :class:`Window`), read through the chunk index and merged into one
-result by the coordinator (:func:`merge_windows`, docs/batch.md). A task (:func:`replay_recording`) runs the pipeline
+Each recording is one task, largest file first (a long drive starts early instead of ending the batch
+alone), handed out one per worker thread as workers become free (:func:`_run_on_dask`); on Dask, a long
+MCAP recording that would end the batch alone is several tasks, one per time window (:class:`WindowPolicy`,
+:class:`Window`), read through the chunk index and merged into one result by the coordinator
+(:func:`merge_windows`, docs/batch.md). A task (:func:`replay_recording`) runs the pipeline
 without a store and without sinks and returns plain data (:class:`ReplayResult`:
 the events, the brake applications per wheel, the input report), so workers
 never touch the store. The coordinating process writes the results into the
