@@ -15,7 +15,10 @@ imports, cluster start and shutdown, the replays and the store writes are all in
 ``--repeat`` times; each writes its own store, and every store is checked to equal the first serial one.
 The speed-up is the median one-worker time over the median N-worker time. Other processes on the machine
 take cores from both sides: the load average before and after is printed beside the ratio, and the CPU
-time of each command (user + system of the process and its children) shows what the run cost.
+time of each command (user + system of the process and its children) shows what the run cost. A third side
+(``--no-independent`` leaves it out) splits the same drives over N ``--workers 1`` processes started together,
+with no coordination at all: on a machine whose cores slow each other down when all are busy, that is the
+ceiling of the parallel command, and the ratio of the two shows what Dask and the coordinator cost.
 
 The long case runs ``--workers N`` both times, once with the default ``--window-seconds`` (the 8-minute drive
 in time windows) and once with ``--window-seconds 0`` (every recording one task); the ratio is the whole
@@ -92,6 +95,29 @@ def run_command(recordings: list[Path], workers: int, store: Path, *extra: str) 
     return wall_s, cpu_s, run.stdout
 
 
+def run_independent(groups: list[list[Path]], folder: Path) -> tuple[float, float]:
+    """``squealguard batch --workers 1`` on each group at the same time, one process each (separate stores): wall
+    seconds until the last ends, CPU seconds of all. What N workers cost with no coordination at all: the
+    ceiling of the parallel command on this machine at this moment (two busy cores may each run slower than one)."""
+    env = os.environ | {"RERUN_TELEMETRY_ENABLED": "false"}
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    started = time.perf_counter()
+    processes = []
+    for k, group in enumerate(groups):
+        store = folder / f"independent-{k}.db"
+        store.unlink(missing_ok=True)
+        processes.append(subprocess.Popen([sys.executable, "-m", "squealguard.cli.main", "batch", *map(str, group),
+                                           "--workers", "1", "--store", str(store)],
+                                          stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, env=env))
+    for process in processes:
+        _, err = process.communicate(timeout=3600)
+        if process.returncode != 0:
+            raise SystemExit(f"independent batch exited {process.returncode}:\n{err}")
+    wall_s = time.perf_counter() - started
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return wall_s, (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+
+
 def load() -> str:
     return ", ".join(f"{v:.2f}" for v in os.getloadavg())
 
@@ -108,6 +134,7 @@ def eight_drives(args: argparse.Namespace, folder: Path, tmp: str) -> int:
     reference = None
     differ = 0
     loads = [load()]
+    independent: list[tuple[float, float]] = []
     for i in range(args.repeat):  # alternating, so that other load hits both sides alike
         for workers in (1, args.workers):
             store = Path(tmp) / f"store-w{workers}-{i}.db"
@@ -120,6 +147,12 @@ def eight_drives(args: argparse.Namespace, folder: Path, tmp: str) -> int:
                 differ += 1
             print(f"  run {i + 1}: --workers {workers}: {wall_s:.2f} s wall, {cpu_s:.2f} s CPU "
                   f"(load {load()})", flush=True)
+        if args.independent:
+            groups = [recordings[k::args.workers] for k in range(args.workers)]
+            wall_s, cpu_s = run_independent(groups, Path(tmp))
+            independent.append((wall_s, cpu_s))
+            print(f"  run {i + 1}: {args.workers} independent --workers 1 processes on {len(groups[0])} drives each: "
+                  f"{wall_s:.2f} s wall, {cpu_s:.2f} s CPU (load {load()})", flush=True)
     loads.append(load())
     serial = statistics.median(t for t, _ in times[1])
     parallel = statistics.median(t for t, _ in times[args.workers])
@@ -128,6 +161,13 @@ def eight_drives(args: argparse.Namespace, folder: Path, tmp: str) -> int:
         label = "--workers 1 (in-process, no cluster)" if workers == 1 else f"--workers {workers} (LocalCluster)"
         print(f"{label:<40} {statistics.median(t for t, _ in times[workers]):8.2f} "
               f"{statistics.median(c for _, c in times[workers]):8.2f}")
+    if independent:
+        alone = statistics.median(t for t, _ in independent)
+        print(f"{f'{args.workers} independent processes (no cluster)':<40} {alone:8.2f} "
+              f"{statistics.median(c for _, c in independent):8.2f}")
+        print(f"the same eight drives as {args.workers} independent processes, started together: {serial / alone:.2f}x "
+              f"the serial command; the {args.workers}-worker command takes {parallel / alone:.2f}x their time (the "
+              "ceiling here, with no coordination at all)")
     memory = [line.strip() for line in outputs[args.workers].splitlines() if line.startswith("worker ")]
     print("workers of the last parallel run: " + "; ".join(memory))
     busiest = {w: max(map(float, re.findall(r"([0-9.]+) s CPU in replays", outputs[w])), default=0.0)
@@ -252,6 +292,9 @@ def main() -> int:
     parser.add_argument("--window-seconds", type=float, default=120.0, help="batch --window-seconds (default 120)")
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--repeat", type=int, default=1, help="runs of each side, alternating (default 1)")
+    parser.add_argument("--no-independent", dest="independent", action="store_false",
+                        help="eight case: leave out the third side, the drives split over N independent --workers 1 "
+                             "processes started together (the parallel command's ceiling on this machine)")
     parser.add_argument("--drives", type=Path, help="folder for the drives (kept; default: a temporary one)")
     args = parser.parse_args()
 
