@@ -172,6 +172,27 @@ def test_rerun_processes_nothing_new(parallel, recordings, cluster) -> None:
     assert dump(path) == before
 
 
+def test_a_batch_timeout_fails_what_has_not_finished_and_a_rerun_completes_it(serial, recordings, cluster,
+                                                                                 tmp_path: Path) -> None:
+    """The batch's timeout ends it with every recording not finished (still running, or never handed out to a
+    worker) reported as failed with the timeout named, none stored as complete; a rerun replays them and gives
+    the serial store."""
+    path = tmp_path / "store.db"
+    with EventStore(path) as store:
+        result = run_batch(recordings, store, client=cluster, timeout_s=0.5)
+        outcomes = {Path(o.path).name: o for o in result.outcomes}
+        late = [name for name, o in outcomes.items() if o.outcome == "failed" and "timeout of 0.5 s" in o.detail]
+        assert len(late) >= 3, outcomes  # two workers: at most two replays of 45 s drives can start in 0.5 s
+        assert result.exit_code == 1
+        stored = {Path(r.path).name: r.status for r in store.recordings()}
+        assert not set(late) & {name for name, status in stored.items() if status == "complete"}
+        again = run_batch(recordings, store, client=cluster, timeout_s=TIMEOUT_S)
+    # what timed out is replayed (the garbage file fails again, whether it failed or timed out the first time)
+    assert {Path(o.path).name: o.outcome for o in again.outcomes if o.outcome != "skipped"} == {
+        **{name: "partial" if "truncated" in name else "complete" for name in late}, "drive6_garbage.mcap": "failed"}
+    assert dump(path) == dump(serial[0])
+
+
 def test_workers_bind_loopback(parallel, cluster) -> None:
     info = cluster.scheduler_info()
     assert cluster.scheduler.address.startswith("tcp://127.0.0.1:")
