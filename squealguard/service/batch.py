@@ -1098,7 +1098,6 @@ def _run_on_dask(client: Any, todo: list[tuple[int, str, str, int | None]], stor
     # pop() takes the last
     waiting = sorted(tasks, key=lambda t: (_size_class(t[0]), -t[1], -t[2]))
     running: dict[str, tuple[Any, int, str, str, Window | None]] = {}  # key → (future, index, path, id, window)
-    submitted: list[Any] = []
     finished: queue_module.SimpleQueue[Any] = queue_module.SimpleQueue()  # fed by the futures' done-callbacks
     order = [index for index, *_ in todo]
     info = {index: (text, rid, size) for index, text, rid, size in todo}
@@ -1122,7 +1121,6 @@ def _run_on_dask(client: Any, todo: list[tuple[int, str, str, int | None]], stor
             future = client.submit(replay_recording, text, rid, options, window,
                                    key=f"squealguard-replay-{batch}-{index}{suffix}-{rid}", pure=False, retries=0)
             running[future.key] = (future, index, text, rid, window)
-            submitted.append(future)
             future.add_done_callback(finished.put)
 
     def arrived(index: int, result: ReplayResult) -> None:
@@ -1174,10 +1172,9 @@ def _run_on_dask(client: Any, todo: list[tuple[int, str, str, int | None]], stor
                 elif window.index not in parts[index]:
                     arrived(index, ReplayResult(text, rid, "failed", late, "TimeoutError", window=window))
             write_ready()
-    finally:
-        for future in submitted:
-            if not future.done():
-                future.cancel()
+    finally:  # what is still running: the batch's timeout, or an error in the coordinator
+        for future, *_ in running.values():
+            future.cancel()
 
 
 def _size_class(size_bytes: float) -> int:
