@@ -78,15 +78,22 @@ def content(path: Path) -> tuple[list, list]:
         db.close()
 
 
+ENV = os.environ | {"RERUN_TELEMETRY_ENABLED": "false"}
+
+
+def batch_command(recordings: list[Path], workers: int, store: Path, *extra: str) -> list[str]:
+    """The ``squealguard batch`` command line, its store removed first (each run writes a new one)."""
+    store.unlink(missing_ok=True)
+    return [sys.executable, "-m", "squealguard.cli.main", "batch", *map(str, recordings), "--workers", str(workers),
+            "--store", str(store), *extra]
+
+
 def run_command(recordings: list[Path], workers: int, store: Path, *extra: str) -> tuple[float, float, str]:
     """One whole ``squealguard batch`` process: wall seconds, CPU seconds (with its children), its output."""
-    store.unlink(missing_ok=True)
-    env = os.environ | {"RERUN_TELEMETRY_ENABLED": "false"}
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     started = time.perf_counter()
-    run = subprocess.run([sys.executable, "-m", "squealguard.cli.main", "batch", *map(str, recordings),
-                          "--workers", str(workers), "--store", str(store), *extra],
-                         capture_output=True, text=True, env=env, timeout=3600)
+    run = subprocess.run(batch_command(recordings, workers, store, *extra), capture_output=True, text=True,
+                         env=ENV, timeout=3600)
     wall_s = time.perf_counter() - started
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     if run.returncode != 0:
@@ -99,16 +106,10 @@ def run_independent(groups: list[list[Path]], folder: Path) -> tuple[float, floa
     """``squealguard batch --workers 1`` on each group at the same time, one process each (separate stores): wall
     seconds until the last ends, CPU seconds of all. What N workers cost with no coordination at all: the
     ceiling of the parallel command on this machine at this moment (two busy cores may each run slower than one)."""
-    env = os.environ | {"RERUN_TELEMETRY_ENABLED": "false"}
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     started = time.perf_counter()
-    processes = []
-    for k, group in enumerate(groups):
-        store = folder / f"independent-{k}.db"
-        store.unlink(missing_ok=True)
-        processes.append(subprocess.Popen([sys.executable, "-m", "squealguard.cli.main", "batch", *map(str, group),
-                                           "--workers", "1", "--store", str(store)],
-                                          stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, env=env))
+    processes = [subprocess.Popen(batch_command(group, 1, folder / f"independent-{k}.db"), stdout=subprocess.DEVNULL,
+                                  stderr=subprocess.PIPE, text=True, env=ENV) for k, group in enumerate(groups)]
     for process in processes:
         _, err = process.communicate(timeout=3600)
         if process.returncode != 0:
@@ -165,9 +166,9 @@ def eight_drives(args: argparse.Namespace, folder: Path, tmp: str) -> int:
         alone = statistics.median(t for t, _ in independent)
         print(f"{f'{args.workers} independent processes (no cluster)':<40} {alone:8.2f} "
               f"{statistics.median(c for _, c in independent):8.2f}")
-        print(f"the same eight drives as {args.workers} independent processes, started together: {serial / alone:.2f}x "
-              f"the serial command; the {args.workers}-worker command takes {parallel / alone:.2f}x their time (the "
-              "ceiling here, with no coordination at all)")
+        print(f"the same {len(recordings)} drives as {args.workers} independent processes, started together: "
+              f"{serial / alone:.2f}x the serial command; the {args.workers}-worker command takes "
+              f"{parallel / alone:.2f}x their time (the ceiling here, with no coordination at all)")
     memory = [line.strip() for line in outputs[args.workers].splitlines() if line.startswith("worker ")]
     print("workers of the last parallel run: " + "; ".join(memory))
     busiest = {w: max(map(float, re.findall(r"([0-9.]+) s CPU in replays", outputs[w])), default=0.0)
